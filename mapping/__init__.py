@@ -1,0 +1,1 @@
+"""Occupancy grids, sensor models and map exports. Depends only on numpy and numba."""

@@ -166,7 +166,7 @@ def test_bumper_hit_discards_the_run_and_never_drives_into_it() -> None:
 def test_stale_sonar_snapshot_is_discarded_with_reason() -> None:
     world = BoxWorld()
     behavior = WanderCollect(WanderCollectParams(seed=4))
-    events = []
+    events: list[object] = []
     for _ in range(40):
         obs = world.observe()
         stale = SonarScan(obs.stamp_s, obs.sonar.ranges_m, np.full(16, -1.0), 6.0)  # type: ignore[union-attr]

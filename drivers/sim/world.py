@@ -1,7 +1,26 @@
 """The simulator's 2-D world: walls (polylines with a material), cylinders and floor marks.
 
 The world file (TOML) is a public contract documented in the README. Materials: ``"smooth"`` reflects
-sonar specularly, ``"styrofoam"`` diffusely (paper 000 section 3.4).
+sonar specularly, ``"styrofoam"`` diffusely (paper 000 section 3.4). Units: metres, heading in degrees::
+
+    name = "bu-lab"                    # required, non-empty
+    [robot]
+    start = [0.5, 0.5, 0.0]            # required: x_m, y_m, heading_deg
+    [[walls]]                          # a polyline of >= 2 points; closed = true joins last to first
+    points = [[0.0, 0.0], [3.5, 0.0], [3.5, 2.0], [0.0, 2.0]]
+    closed = true                      # optional, default false; needs >= 3 points, first not repeated
+    material = "smooth"                # optional, default "smooth"; or "styrofoam"
+    [[cylinders]]
+    center = [1.0, 1.0]
+    radius = 0.10                      # > 0
+    material = "smooth"                # optional, default "smooth"
+    [[floor_marks]]                    # tape, seams, sills: visible to a camera, not obstacles
+    points = [[1.0, 0.2], [1.0, 1.8]]
+    width_m = 0.05                     # optional, default 0.05, > 0
+
+:func:`load_world` takes a built-in name (:func:`builtin_worlds`: ``bu-lab``, ``office``, ``corridor``,
+packaged as ``drivers/sim/worlds/*.toml``) or a path, and raises :class:`~drivers.errors.WorldError`
+naming the file and the place (``walls[2].points``) for anything malformed.
 
 (Data model written first so the camera renderer and the sensor models can share it; the TOML loader,
 validation and the built-in worlds live in this module too.)
@@ -112,7 +131,9 @@ def load_world(name_or_path: str | Path) -> World:
 
     Raises :class:`drivers.errors.WorldError` naming the file and the place in it (``walls[2].points``)
     for unknown keys, wrong types, polygons marked closed with fewer than 3 points or with the first
-    point repeated at the end, unknown materials, and a robot start that overlaps a wall or a cylinder.
+    point repeated at the end, unknown materials, and a robot start that overlaps a wall or a cylinder
+    (closer than the body radius, 0.178 m) or lies inside a closed wall nested in another one (a box in
+    the room; a single enclosing closed wall is taken to be the room itself).
     """
     key = str(name_or_path)
     if key in _BUILTIN_FILES:
@@ -267,6 +288,11 @@ class _Parser:
                     f"robot body (radius {_START_CLEARANCE_M} m) at ({sx}, {sy}) overlaps cylinders[{i}] "
                     f"(clearance {d:.3f} m)",
                 )
+        # a robot may sit inside one closed wall (its room) but not inside a second one (a box in the room)
+        enclosing = [i for i, w in enumerate(walls) if w.closed and _inside(sx, sy, w.points)]
+        if len(enclosing) >= 2:
+            inner = min(enclosing, key=lambda i: abs(_area(walls[i].points)))
+            raise self.fail("robot.start", f"robot at ({sx}, {sy}) is inside the closed wall walls[{inner}]")
         return World(name=name, start=(sx, sy, sh), walls=walls, cylinders=cylinders, floor_marks=marks)
 
 
@@ -276,3 +302,19 @@ def _point_segment_distance(p: tuple[float, float], a: tuple[float, float], b: t
     L2 = dx * dx + dy * dy
     t = 0.0 if L2 == 0.0 else max(0.0, min(1.0, ((p[0] - ax) * dx + (p[1] - ay) * dy) / L2))
     return math.hypot(p[0] - (ax + t * dx), p[1] - (ay + t * dy))
+
+
+def _inside(x: float, y: float, pts: tuple[tuple[float, float], ...]) -> bool:
+    """Even-odd point-in-polygon test."""
+    inside = False
+    n = len(pts)
+    for i in range(n):
+        (x0, y0), (x1, y1) = pts[i], pts[(i + 1) % n]
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+def _area(pts: tuple[tuple[float, float], ...]) -> float:
+    n = len(pts)
+    return 0.5 * sum(pts[i][0] * pts[(i + 1) % n][1] - pts[(i + 1) % n][0] * pts[i][1] for i in range(n))

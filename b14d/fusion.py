@@ -1,0 +1,99 @@
+"""ARTMAP virtual range sensors (paper 000, sections 4.2 and 5.2).
+
+Sixteen virtual sensors spread around the robot, one per sonar direction: virtual sensor m points at
+bearing ``22.5° · m`` and is the trained *sonar* network fed the eight sonars centred on that
+direction — the same S1…S8 window the network was trained on (straight ahead), rotated by m sonars.
+Each scan therefore costs one batched prediction of 16 inputs through the voters, combined by mean or
+median of their continuous ranges (or summed class scores).
+
+:class:`OnlineFusion` learns online from the labelled samples of the collection behaviour
+(``partial_fit``) and reports when enough samples have been learnt to trust the virtual sensors.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from b14d.artmap import DistanceBins, VotingARTMAP, scale_sonar
+from drivers.geometry import N_SONARS, dataset_to_ring_index
+
+log = logging.getLogger(__name__)
+
+# Ring indices of S1..S8 (the paper's frontal eight, centred straight ahead).
+_FRONTAL_RING = np.array([dataset_to_ring_index(n) for n in range(1, 9)], dtype=np.int64)
+# Row m: the ring indices of the eight sonars centred on bearing 22.5° · m (counter-clockwise).
+WINDOWS = (_FRONTAL_RING[None, :] + np.arange(N_SONARS)[:, None]) % N_SONARS
+VIRTUAL_BEARINGS_RAD = np.array([math.remainder(math.radians(22.5 * m), 2 * math.pi) for m in range(N_SONARS)])
+
+
+def sonar_windows(ring_ranges_m: npt.ArrayLike, max_range_m: float = 6.0) -> npt.NDArray[np.float64]:
+    """The (16, 8) network inputs of one 16-sonar ring (ring order), scaled to [0, 1]."""
+    ring = np.asarray(ring_ranges_m, dtype=np.float64)
+    if ring.shape != (N_SONARS,):
+        raise ValueError(f"expected 16 ring-ordered sonar ranges, got shape {ring.shape}")
+    ring = np.where(np.isfinite(ring), ring, max_range_m)
+    return np.asarray(scale_sonar(ring[WINDOWS], max_range_m), dtype=np.float64)
+
+
+@dataclass(frozen=True, slots=True)
+class FusionParams:
+    combine: Literal["mean", "median", "scores"] = "median"  # over the voters (paper figure 11: median)
+    n_voters: int = 5
+    prune_min_count: int = 0  # 0 = keep every category (section 5.3 pruning otherwise)
+    min_samples: int = 300  # samples learnt before the virtual sensors replace raw sonar
+    d_max_m: float = 3.25
+    n_bins: int = 20
+    seed: int = 0
+
+
+class VirtualSensors:
+    """Sixteen ARTMAP range predictions per sonar scan from a trained voting ensemble."""
+
+    def __init__(self, model: VotingARTMAP, bins: DistanceBins, *, max_range_m: float = 6.0) -> None:
+        self.model = model
+        self.bins = bins
+        self.max_range_m = max_range_m
+        self.bearings_rad = VIRTUAL_BEARINGS_RAD
+
+    def predict(self, ring_ranges_m: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """Sixteen virtual ranges (metres) in virtual-sensor order (bearing 22.5° · m)."""
+        x = sonar_windows(ring_ranges_m, self.max_range_m)
+        return np.asarray(self.model.predict_range(x, self.bins.centres_m), dtype=np.float64)
+
+
+class OnlineFusion:
+    """Learns the frontal sonar network online and serves virtual sensors once trained enough."""
+
+    def __init__(self, params: FusionParams | None = None) -> None:
+        self.params = params or FusionParams()
+        p = self.params
+        self.bins = DistanceBins(d_max_m=p.d_max_m, n_bins=p.n_bins)
+        self.model = VotingARTMAP(n_voters=p.n_voters, seed=p.seed, combine=p.combine)
+        self.samples_learnt = 0
+        self._sensors = VirtualSensors(self.model, self.bins)
+
+    @property
+    def ready(self) -> bool:
+        return self.samples_learnt >= self.params.min_samples
+
+    def learn(self, frontal_sonar_m: Sequence[Sequence[float]], d_m: Sequence[float]) -> None:
+        """One-shot learning of labelled samples: rows of S1…S8 (metres) and their distances."""
+        s = np.asarray(frontal_sonar_m, dtype=np.float64)
+        if s.ndim != 2 or s.shape[1] != 8:
+            raise ValueError(f"expected rows of 8 frontal sonars (S1..S8), got shape {s.shape}")
+        s = np.where(np.isfinite(s), s, 6.0)
+        y = self.bins.bin_index(np.asarray(d_m, dtype=np.float64))
+        # Every bin is declared up front so the first runs (all near walls) do not fix classes_ too early.
+        self.model.partial_fit(np.asarray(scale_sonar(s, 6.0), dtype=np.float64), y,
+                               classes=np.arange(self.params.n_bins))
+        self.samples_learnt += len(y)
+
+    def predict(self, ring_ranges_m: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return self._sensors.predict(ring_ranges_m)

@@ -201,8 +201,9 @@ class BaseSection:
 class ZmqSection:
     """``[zmq]``: telemetry (PUB) and command (ROUTER) sockets, and per-topic publication rates.
 
-    A rate is the most messages per clock second on that topic (0 = every message); when messages come
-    faster, the newest one is sent when the period has elapsed (latest wins, nothing is queued).
+    A rate is the most messages per clock second on that topic on average (0 = every message); two may go
+    out back to back, and when messages come faster the newest one is sent as soon as the rate allows
+    (latest wins, nothing is queued: :mod:`b14d.publisher`).
     """
 
     pub: str = setting("tcp://127.0.0.1:5555", "telemetry PUB endpoint (bound)")
@@ -376,7 +377,7 @@ def _build(cls: type[Any], data: Any, prefix: str, problems: list[tuple[str, str
             try:
                 validator(value)
             except errors.ConfigError as exc:
-                problems.append((path, str(exc)))
+                problems.append((path, str(exc).removeprefix(f"{path}: ")))
                 continue
             kwargs[name] = _deep_copy(value)
             continue

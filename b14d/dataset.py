@@ -48,7 +48,7 @@ import math
 import numbers
 import os
 from collections.abc import Iterable, Iterator, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 
@@ -183,9 +183,12 @@ def _fmt(value: float) -> str:
     return "" if math.isnan(value) else repr(float(value))
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Dataset:
-    """A whole dataset as numpy arrays (n rows). Missing readings are NaN; a missing ``ir`` is 0."""
+    """A whole dataset as numpy arrays (n rows). Missing readings are NaN; a missing ``ir`` is 0.
+
+    (No ``==``: comparing arrays element-wise has no single truth value; compare the fields instead.)
+    """
 
     t_s: npt.NDArray[np.float64]          # (n,)
     pose: npt.NDArray[np.float64]         # (n, 3): x_m, y_m, theta_rad
@@ -194,7 +197,7 @@ class Dataset:
     ir: npt.NDArray[np.int64]             # (n,) 1..8, 0 = unknown
     d_raw_m: npt.NDArray[np.float64]      # (n,)
     d_m: npt.NDArray[np.float64]          # (n,)
-    path: Path | None = field(default=None, compare=False)
+    path: Path | None = None
 
     def __len__(self) -> int:
         return int(self.t_s.shape[0])

@@ -16,6 +16,7 @@ import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Literal
 
 import numpy as np
@@ -62,6 +63,26 @@ class VirtualSensors:
         self.max_range_m = max_range_m
         self.bearings_rad = VIRTUAL_BEARINGS_RAD
 
+    @classmethod
+    def from_file(
+        cls,
+        path: str | Path,
+        *,
+        combine: Literal["mean", "median", "scores"] | None = None,
+        prune_min_count: int = 0,
+        bins: DistanceBins | None = None,
+    ) -> VirtualSensors:
+        """Virtual sensors over a saved :class:`VotingARTMAP` (``.npz``); optionally re-combined and pruned.
+
+        Raises ``b14d.artmap.errors.ModelFileError`` (a ``ValueError``) naming the file when it cannot be loaded.
+        """
+        model = VotingARTMAP.load(path)
+        if combine is not None:
+            model.set_params(combine=combine)
+        if prune_min_count > 0:
+            model.prune(prune_min_count)
+        return cls(model, bins or DistanceBins())
+
     def predict(self, ring_ranges_m: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Sixteen virtual ranges (metres) in virtual-sensor order (bearing 22.5° · m)."""
         x = sonar_windows(ring_ranges_m, self.max_range_m)
@@ -94,6 +115,11 @@ class OnlineFusion:
         self.model.partial_fit(np.asarray(scale_sonar(s, 6.0), dtype=np.float64), y,
                                classes=np.arange(self.params.n_bins))
         self.samples_learnt += len(y)
+
+    @property
+    def sensors(self) -> VirtualSensors:
+        """The virtual sensors over the model being learnt (meaningful once :attr:`ready`)."""
+        return self._sensors
 
     def predict(self, ring_ranges_m: npt.ArrayLike) -> npt.NDArray[np.float64]:
         return self._sensors.predict(ring_ranges_m)

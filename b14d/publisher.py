@@ -4,11 +4,13 @@
 that ZeroMQ refuses (high-water mark) as dropped, because a slow subscriber must never stall the control
 path. A PUB socket with no subscriber simply discards.
 
-Per-topic rate limits (messages per clock second, 0 = unlimited): a message arriving within the period of
-the last one sent on its topic is held as that topic's *pending* message, replacing any older pending one
-(latest wins, nothing queues up), and :meth:`Publisher.run` sends it when the period is over. So a burst
-of ten odometry reports becomes one message carrying the newest pose, and the last state before a pause
-is always delivered. ``seq`` counts messages actually handed to the socket.
+Per-topic rate limits (messages per clock second, 0 = unlimited) are token buckets holding at most
+``burst`` tokens: a message goes out at once while a token is left (so the two odometry updates that a
+pair of axis reports produces back to back are not delayed), otherwise it is held as that topic's
+*pending* message, replacing any older pending one (latest wins, nothing queues up), and
+:meth:`Publisher.run` sends it as soon as the next token is due. So a burst of ten reports becomes
+``burst`` messages at once plus one carrying the newest value, the average never exceeds the rate, and the
+last state before a pause is always delivered. ``seq`` counts messages actually handed to the socket.
 
 ``LINGER`` is set small so that closing the daemon does not hang on an unreachable subscriber.
 """
@@ -16,7 +18,6 @@ is always delivered. ``seq`` counts messages actually handed to the socket.
 from __future__ import annotations
 
 import asyncio
-import contextlib
 import logging
 import math
 from collections.abc import Mapping
@@ -30,6 +31,8 @@ from drivers.clock import Clock
 __all__ = ["Publisher"]
 
 log = logging.getLogger(__name__)
+
+_EPS = 1e-9  # a token that is due "now" must not be missed by floating-point round-off
 
 
 class Publisher:
@@ -47,16 +50,21 @@ class Publisher:
         rates_hz: Mapping[str, float] | None = None,
         linger_ms: int = 100,
         sndhwm: int = 1000,
+        burst: int = 2,
     ) -> None:
         self._context = context
         self._requested = endpoint
         self._clock = clock
-        self._period_s = {t: 1.0 / r for t, r in (rates_hz or {}).items() if r > 0 and math.isfinite(r)}
+        if burst < 1:
+            raise ValueError(f"burst must be >= 1, got {burst}")
+        self._rate_hz = {t: float(r) for t, r in (rates_hz or {}).items() if r > 0 and math.isfinite(r)}
+        self._burst = float(burst)
+        self._tokens: dict[str, float] = {}
+        self._refilled_s: dict[str, float] = {}
         self._linger_ms = linger_ms
         self._sndhwm = sndhwm
         self._socket: zmq.Socket[bytes] | None = None
         self._encoder = TopicEncoder()
-        self._last_sent_s: dict[str, float] = {}
         self._pending: dict[str, tuple[dict[str, Any], float]] = {}
         self._wake = asyncio.Event()
         self.endpoint = endpoint
@@ -93,19 +101,26 @@ class Publisher:
         ``stamp_s`` defaults to the clock's now. Raises :class:`b14d.wire.WireError` for a payload that
         cannot be encoded (a programming error, reported to the caller rather than dropped silently).
         """
-        stamp = self._clock.now_s() if stamp_s is None else stamp_s
-        period = self._period_s.get(topic)
-        if period is not None:
-            now = self._clock.now_s()
-            last = self._last_sent_s.get(topic)
-            if last is not None and now - last < period:
+        now = self._clock.now_s()
+        stamp = now if stamp_s is None else stamp_s
+        if topic in self._rate_hz:
+            if topic in self._pending or self._refill(topic, now) < 1.0 - _EPS:
                 if topic in self._pending:
                     self.coalesced += 1
                 self._pending[topic] = (dict(payload), stamp)
                 self._wake.set()
                 return
-            self._last_sent_s[topic] = now
+            self._tokens[topic] -= 1.0
         self._send(topic, payload, stamp)
+
+    def _refill(self, topic: str, now_s: float) -> float:
+        """The topic's tokens at ``now_s`` (a new topic starts with a full bucket)."""
+        last = self._refilled_s.get(topic)
+        tokens = self._burst if last is None else min(
+            self._burst, self._tokens[topic] + (now_s - last) * self._rate_hz[topic])
+        self._tokens[topic] = tokens
+        self._refilled_s[topic] = now_s
+        return tokens
 
     def _send(self, topic: str, payload: Mapping[str, Any], stamp_s: float) -> None:
         frame = self._encoder.encode(topic, payload, stamp_s)
@@ -124,24 +139,29 @@ class Publisher:
         return self._encoder.next_seq(topic)
 
     async def run(self) -> None:
-        """Send pending rate-limited messages when their topic's period is over. Runs until cancelled."""
+        """Send each pending rate-limited message as soon as its topic's next token is due. Runs until cancelled."""
         while True:
             if not self._pending:
                 self._wake.clear()
                 await self._wake.wait()
                 continue
             now = self._clock.now_s()
-            due: list[tuple[float, str]] = []
-            for topic in self._pending:
-                due.append((self._last_sent_s.get(topic, -math.inf) + self._period_s.get(topic, 0.0), topic))
-            due.sort()
-            deadline, topic = due[0]
+            # When each pending topic's next token is due.
+            deadline, topic = min(
+                (now + max(0.0, 1.0 - _EPS - self._refill(t, now)) / self._rate_hz[t], t) for t in self._pending)
             if deadline > now:
                 self._wake.clear()
-                # Wake early if a new topic becomes pending (its deadline may be sooner).
-                with contextlib.suppress(TimeoutError):
-                    await asyncio.wait_for(self._wake.wait(), timeout=self._clock.to_wall_s(deadline - now))
+                # Sleep on the clock, waking early if a new topic becomes pending (its deadline may be sooner).
+                # asyncio.wait, not wait_for: Python 3.11's wait_for can swallow a cancellation that arrives
+                # as the inner wait completes, which would leave this task running after shutdown.
+                sleeper = asyncio.ensure_future(self._clock.sleep_until(deadline))
+                waker = asyncio.ensure_future(self._wake.wait())
+                try:
+                    await asyncio.wait((sleeper, waker), return_when=asyncio.FIRST_COMPLETED)
+                finally:
+                    sleeper.cancel()
+                    waker.cancel()
                 continue
             payload, stamp = self._pending.pop(topic)
-            self._last_sent_s[topic] = now
+            self._tokens[topic] = max(0.0, self._tokens[topic] - 1.0)
             self._send(topic, payload, stamp)

@@ -159,7 +159,9 @@ class CommandRegistry:
             result = command.handler(Request(cmd, message))
             if inspect.isawaitable(result):
                 try:
-                    result = await asyncio.wait_for(result, timeout_s)
+                    # asyncio.timeout, not wait_for: 3.11's wait_for may swallow a concurrent cancellation.
+                    async with asyncio.timeout(timeout_s):
+                        result = await result
                 except TimeoutError:
                     raise CommandError(f"{cmd}: timed out after {timeout_s} s") from None
             reply: Reply = {"ok": True, **result}

@@ -420,7 +420,7 @@ class Daemon:
             "ready": self.ready.is_set(),
             "battery_v": battery,
             "frames_ok": int(stats.get("frames_ok", 0)),
-            "bad_frames": sum(bad.values()),
+            "bad_frames": int(stats.get("bad_frames", sum(bad.values()))),
             **bad,
             "uptime_s": time.monotonic() - self._start_wall_s,
             "behavior": self._active.name,
@@ -439,6 +439,7 @@ class Daemon:
         period_s = 1.0 / self.config.zmq.status_hz
         poll_s = min(period_s, 0.1)
         last_key: tuple[Any, ...] | None = None
+        last_text = ""
         next_s = self.clock.now_s()
         while True:
             status = self.status()
@@ -449,8 +450,10 @@ class Daemon:
                 self.publish("status", status, now_s)
                 next_s = now_s + period_s
                 if key != last_key:
-                    if last_key is not None or self.ready.is_set():
-                        self.notifier.status(self._status_text())
+                    text = self._status_text()
+                    if (last_key is not None or self.ready.is_set()) and text != last_text:
+                        self.notifier.status(text)
+                        last_text = text
                     last_key = key
             await self.clock.sleep(poll_s)
 
@@ -476,13 +479,14 @@ class Daemon:
             behavior = self._active
             try:
                 command, events = behavior.step(obs)
+                if command is not None and behavior is self._active:
+                    # Raises ValueError for a non-finite command: a behaviour bug, handled like any other.
+                    base.set_velocity(command.v_mps, command.w_radps, self.config.behavior.command_ttl_s)
             except Exception:
                 # A faulty behaviour must not take the robot's safety down with it: stop, fall back to idle.
                 log.exception("behaviour %r failed; stopping the robot and switching to idle", behavior.name)
                 self.switch_behavior("idle")
-                command, events = None, ()
-            if command is not None and behavior is self._active:
-                base.set_velocity(command.v_mps, command.w_radps, self.config.behavior.command_ttl_s)
+                events = ()
             for event in events:
                 for sink in self._event_sinks:
                     sink(event)

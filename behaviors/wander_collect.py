@@ -46,17 +46,22 @@ _BUMP_SECTOR_BEARINGS_DEG = (67.5, 22.5, -22.5, -67.5, -112.5, -157.5, 157.5, 11
 @dataclass(frozen=True, slots=True)
 class WanderCollectParams:
     speed_mps: float = 0.3
-    turn_radps: float = 0.8
+    turn_radps: float = 1.0  # the base's default rotation limit (BaseSection.max_w_radps)
     snapshot_spacing_m: float = 0.20
     ir_threshold: int = 60  # raw IR value (0-255, larger = nearer) that counts as "wall detected"
-    ir_offset_m: float = 0.10  # distance from the body front to the wall when the IR fires
-    tangent_c_m: float = 0.10  # section 5.1 correction coefficient
+    # Calibrated on the simulator (tests/test_collect.py ground truth: true_distance_ahead at detection,
+    # 1500 samples in bu-lab): with ir_threshold 60 the IR fires ~23 cm ahead of the body (the paper's robot: ~10 cm).
+    ir_offset_m: float = 0.23  # distance from the body front to the wall when the IR fires
+    tangent_c_m: float = 0.18  # section 5.1 correction coefficient (fitted per impact IR, same run)
     min_run_m: float = 0.30
     max_run_s: float = 60.0
     max_sonar_age_s: float = 0.6
     max_vsonar_age_s: float = 0.5
     require_vsonar: bool = False  # True: a snapshot without a fresh visual sonar is discarded
-    away_spread_deg: float = 70.0  # new heading within ± this of the direction straight away from the wall
+    # New heading within ± this of the direction straight away from the wall. Calibrated on the simulator:
+    # the robot stops ~8 cm from the wall, where a heading more than ~50° off "away" still points a frontal
+    # IR at that wall, so wider draws are mostly "blocked" and redrawn (45°: -40% blocked, +25% run length).
+    away_spread_deg: float = 45.0
     heading_tolerance_rad: float = math.radians(2.0)
     stopped_speed_mps: float = 0.01
     stop_timeout_s: float = 2.0

@@ -6,7 +6,8 @@
 2. The daemon alone on a pseudo-terminal: this process plays the firmware (``drivers.sim.firmware`` on a pty
    pair) and timestamps every chunk it writes that holds a motor report; the daemon (``pty://``) publishes
    ``odom``; latency = SUB receive time - write time of the newest motor report before it, p50/p99 (both
-   sides on this machine's monotonic clock). Also the daemon's CPU and RSS without the simulator.
+   sides on this machine's monotonic clock), with the default rate limit and with none (``odom_hz = 0``:
+   the pipeline alone). Also the daemon's CPU and RSS without the simulator.
 
 Run: ``.venv/bin/python -m benchmarks daemon``.
 """
@@ -82,6 +83,12 @@ async def _wait_running(ctx: zmq.asyncio.Context, pub: str, timeout_s: float = 6
         sub.close()
 
 
+async def _drain(sub: zmq.asyncio.Socket) -> None:
+    """Drop what queued up during the warm-up, so rates and latencies count only live messages."""
+    while await sub.poll(0):
+        await sub.recv()
+
+
 async def _measure_default() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         proc, pub, _ = _start([], tmp)
@@ -93,6 +100,7 @@ async def _measure_default() -> None:
             sub.setsockopt(zmq.SUBSCRIBE, b"")
             sub.connect(pub)
             await asyncio.sleep(WARMUP_S)
+            await _drain(sub)
             counts: dict[str, int] = {}
             cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
             rss_peak = 0.0
@@ -136,9 +144,8 @@ class _PtyFirmware:
         os.close(self.slave)
 
     async def serve(self) -> None:
-        from drivers.rflex.codec import Frame
+        from drivers.rflex.codec import Frame, Port
         from drivers.rflex.messages import MOT_SYSTEM_REPORT
-        from drivers.rflex.model import Port
 
         loop = asyncio.get_running_loop()
         loop.add_reader(self.master, self._on_readable)
@@ -167,11 +174,16 @@ class _PtyFirmware:
             self.firmware.receive(os.read(self.master, 4096))
 
 
-async def _measure_pty_latency() -> None:
+async def _measure_pty_latency(odom_hz: float | None) -> None:
     fw = _PtyFirmware()
     server = asyncio.create_task(fw.serve(), name="firmware")
     with tempfile.TemporaryDirectory() as tmp:
-        proc, pub, _ = _start(["--base", f"pty://{fw.path}?speed=1"], tmp)
+        args = ["--base", f"pty://{fw.path}?speed=1"]
+        if odom_hz is not None:
+            cfg = Path(tmp) / "b14d.toml"
+            cfg.write_text(f"[zmq]\nodom_hz = {odom_hz}\n")
+            args += ["--config", str(cfg)]
+        proc, pub, _ = _start(args, tmp)
         ctx = zmq.asyncio.Context()
         latencies: list[float] = []
         try:
@@ -181,6 +193,7 @@ async def _measure_pty_latency() -> None:
             sub.setsockopt(zmq.SUBSCRIBE, b"odom ")
             sub.connect(pub)
             await asyncio.sleep(WARMUP_S)
+            await _drain(sub)
             cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
             rss_peak = 0.0
             while time.monotonic() - t0 < MEASURE_S:
@@ -202,7 +215,8 @@ async def _measure_pty_latency() -> None:
             fw.close()
             ctx.term()
     lat_ms = np.array(latencies) * 1e3
-    print(f"daemon alone on a pty (the firmware in the benchmark process), {elapsed:.0f} s:")
+    limit = "default odom rate limit" if odom_hz is None else f"odom_hz = {odom_hz:g}"
+    print(f"daemon alone on a pty (the firmware in the benchmark process; {limit}), {elapsed:.0f} s:")
     print(f"  CPU {100 * cpu:.1f} % of one core, RSS peak {rss_peak:.0f} MB")
     if lat_ms.size:
         print(f"  motor-report frame written -> odom received: p50 {np.percentile(lat_ms, 50):.2f} ms, "
@@ -214,7 +228,8 @@ async def _measure_pty_latency() -> None:
 
 def main() -> None:
     asyncio.run(_measure_default())
-    asyncio.run(_measure_pty_latency())
+    asyncio.run(_measure_pty_latency(None))
+    asyncio.run(_measure_pty_latency(0.0))
 
 
 if __name__ == "__main__":

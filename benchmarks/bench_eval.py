@@ -6,6 +6,8 @@ Also times reading the CSV and writing the report, pruning study and figures (wh
 
 from __future__ import annotations
 
+import os
+import resource
 import tempfile
 import time
 from pathlib import Path
@@ -34,8 +36,10 @@ def main() -> None:
         t_read = time.perf_counter() - t0
         cfg = EvalConfig(seed=0)
         t = time.perf_counter()
+        cpu0 = _cpu_s()
         result = evaluate(ds, cfg, jobs=JOBS)
         t_eval = time.perf_counter() - t
+        cpu_eval = _cpu_s() - cpu0
         t = time.perf_counter()
         write_report(result, tmp)
         best = result.best_fusion()
@@ -50,9 +54,17 @@ def main() -> None:
     print(f"read CSV ({N_SAMPLES} rows):                       {t_read:6.2f} s")
     print(f"Table-1 evaluation, 375 networks, --jobs {JOBS}:     {t_eval:6.2f} s   (target <= {TARGET_S:.0f} s: "
           f"{'OK' if t_eval <= TARGET_S else 'MISSED'})")
+    print(f"  CPU time of that evaluation (all processes):  {cpu_eval:6.2f} s  -> {cpu_eval / JOBS:.1f} s on "
+          f"{JOBS} idle cores (load average at the end: {os.getloadavg()[0]:.1f}: other work shares the cores)")
     print(f"report + pruning study + figures:               {t_out:6.2f} s")
     print(f"whole b14d eval pipeline:                       {total:6.2f} s")
     print(f"categories trained in total: {cats} ({cats / 375:.0f} per network on average)")
+
+
+def _cpu_s() -> float:
+    """User + system CPU seconds of this process and its finished children (the pool's workers)."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 if __name__ == "__main__":

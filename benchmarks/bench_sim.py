@@ -6,8 +6,12 @@ Three figures (target >= 100x for the in-process simulator):
   motor reports at 10 Hz on both axes, all 16 sonars (a set every 30 ms), IR at 10 Hz, DIO on; the host
   side only collects the bytes (the cost of the simulator alone).
 * ``firmware+decode``: the same with the host decoding every frame into typed messages.
-* ``sim:// lock-step``: the whole in-process transport under the lock-step clock, with an asyncio host
-  that writes the start-up frames, resends both axes at 10 Hz and decodes everything it reads.
+* ``sim:// lock-step``: the whole in-process transport under the lock-step clock (default dt 10 ms, and
+  5 ms for comparison), with an asyncio host that writes the start-up frames, resends both axes at
+  10 Hz and decodes everything it reads.
+
+Each figure is given per wall second and per CPU second of this process (the second is what a machine
+shared with other jobs cannot spoil).
 """
 
 from __future__ import annotations
@@ -58,7 +62,7 @@ class Wander:
         ]
 
 
-def bench_firmware(decode: bool, *, pushing: bool = False, dt_s: float = DT_S) -> tuple[float, int]:
+def bench_firmware(decode: bool, *, pushing: bool = False, dt_s: float = DT_S) -> tuple[float, float, int]:
     """Without ``decode`` the host reads the robot's bumpers directly (keeping host cost out of the figure);
     ``pushing`` ignores bumps, so the robot spends most of the run pressed against walls (physics worst case)."""
     robot = SimRobot(load_world("bu-lab"), seed=1)
@@ -67,12 +71,13 @@ def bench_firmware(decode: bool, *, pushing: bool = False, dt_s: float = DT_S) -
     for msg in STARTUP:
         fw.receive(encode_frame(msg.to_frame()))
         for _ in range(4):
-            fw.advance(DT_S)
+            fw.advance(dt_s)
     host = Wander()
     n_bytes = 0
     steps = round(SIM_S / dt_s)
     per_cmd = round(0.1 / dt_s)
     t0 = time.perf_counter()
+    c0 = time.process_time()
     for i in range(steps):
         if i % per_cmd == 0:
             cmds = host.commands(i * dt_s, pushing=pushing)
@@ -88,15 +93,15 @@ def bench_firmware(decode: bool, *, pushing: bool = False, dt_s: float = DT_S) -
                     host.bumped(i * dt_s)
         elif any(robot.bumper_panels()):
             host.bumped(i * dt_s)
-    return SIM_S / (time.perf_counter() - t0), n_bytes
+    return SIM_S / (time.perf_counter() - t0), SIM_S / (time.process_time() - c0), n_bytes
 
 
-def bench_lockstep() -> tuple[float, int]:
+def bench_lockstep(url: str = "sim://bu-lab?speed=max&seed=1") -> tuple[float, float, int]:
     clock = lockstep.LockstepClock()
-    transport = SimTransport("sim://bu-lab?speed=max&seed=1", clock)
+    transport = SimTransport(url, clock)
     frames = 0
 
-    async def host() -> float:
+    async def host() -> tuple[float, float]:
         nonlocal frames
         await transport.open()
         decoder = FrameDecoder()
@@ -112,6 +117,7 @@ def bench_lockstep() -> tuple[float, int]:
                         wander.bumped(clock.now_s())
 
         t0 = time.perf_counter()
+        c0 = time.process_time()
         async with asyncio.TaskGroup() as tg:
             rx = tg.create_task(reader())
             for msg in STARTUP:
@@ -125,11 +131,12 @@ def bench_lockstep() -> tuple[float, int]:
                 await clock.sleep(0.09)
             rx.cancel()
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
         await transport.aclose()
-        return wall
+        return wall, cpu
 
-    wall = lockstep.run(host())
-    return SIM_S / wall, frames
+    wall, cpu = lockstep.run(host())
+    return SIM_S / wall, SIM_S / cpu, frames
 
 
 def main() -> None:
@@ -140,8 +147,12 @@ def main() -> None:
         ("firmware dt 10 ms", False, False, 0.01),
         ("firmware, pushing", False, True, DT_S),
     ):
-        x, n_bytes = bench_firmware(decode, pushing=pushing, dt_s=dt_s)
-        print(f"{label:18s} {x:7.0f} x real time  ({n_bytes / SIM_S:.0f} B/s simulated, {SIM_S:.0f} s at dt {dt_s} s)")
-    x, frames = bench_lockstep()
-    print(f"{'sim:// lock-step':18s} {x:7.0f} x real time  ({frames / SIM_S:.0f} frames/s simulated, host decodes all)")
-    print("target: >= 100 x real time in-process")
+        x, x_cpu, n_bytes = bench_firmware(decode, pushing=pushing, dt_s=dt_s)
+        print(f"{label:18s} {x:6.0f} x real time per wall s, {x_cpu:6.0f} x per CPU s  "
+              f"({n_bytes / SIM_S:.0f} B/s simulated, {SIM_S:.0f} s at dt {dt_s} s)")
+    for label, url in (("sim:// lock-step", "sim://bu-lab?speed=max&seed=1"),
+                       ("  ... at dt 5 ms", "sim://bu-lab?speed=max&seed=1&dt=0.005")):
+        x, x_cpu, frames = bench_lockstep(url)
+        print(f"{label:18s} {x:6.0f} x real time per wall s, {x_cpu:6.0f} x per CPU s  "
+              f"({frames / SIM_S:.0f} frames/s simulated, asyncio host decodes all)")
+    print("target: >= 100 x real time in-process (per CPU s is the figure a loaded machine cannot spoil)")

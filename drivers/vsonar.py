@@ -291,16 +291,20 @@ def extract(image: npt.NDArray[np.generic], params: VisualSonarParams | None = N
     return analyze(image, params).as_visual_sonar(stamp_s)
 
 
-def annotate(image: npt.NDArray[np.generic], result: VisualSonarDetail, *, scale: int = 2) -> npt.NDArray[np.uint8]:
-    """A BGR picture of what the sensor saw, ``scale`` times the image size (for legible labels).
+def annotate(image: npt.NDArray[np.generic], result: VisualSonarDetail, *,
+             scale: int | None = None) -> npt.NDArray[np.uint8]:
+    """A BGR picture of what the sensor saw, ``scale`` times the image size (default: about 640 px wide, so the
+    labels are legible).
 
     Yellow: column boundaries; dark cyan: the bottom margin line; red dots: each pixel column's lowest edge;
     green bar: the value reported for the column; labels ``Vk height range``; ``--`` where nothing was found.
     """
-    if scale < 1:
-        raise ValueError(f"scale must be >= 1, got {scale}")
     gray = _as_gray(image)
     height_px, width_px = gray.shape
+    if scale is None:
+        scale = max(1, round(640 / width_px))
+    if scale < 1:
+        raise ValueError(f"scale must be >= 1, got {scale}")
     big = cv2.resize(gray, (width_px * scale, height_px * scale), interpolation=cv2.INTER_NEAREST)
     out = np.ascontiguousarray(cv2.cvtColor(big, cv2.COLOR_GRAY2BGR))
     s = scale
@@ -314,7 +318,8 @@ def annotate(image: npt.NDArray[np.generic], result: VisualSonarDetail, *, scale
         if row >= 0:
             cv2.circle(out, (round((u + 0.5) * s), y_of(float(row))), max(1, s // 2), (0, 0, 255), -1)
     font = cv2.FONT_HERSHEY_SIMPLEX
-    font_scale = 0.32 * s
+    text_scale = width_px * s / 640.0  # labels sized to the output width (an 8th of it per column)
+    font_scale = 0.64 * text_scale
     for k in range(len(result.heights)):
         x0, x1 = int(result.bounds[k]) * s, int(result.bounds[k + 1]) * s
         if k > 0:
@@ -326,7 +331,7 @@ def annotate(image: npt.NDArray[np.generic], result: VisualSonarDetail, *, scale
         else:
             labels = [f"V{k + 1}", "1.00", "--"]
         for i, text in enumerate(labels):
-            org = (x0 + 3, int((10 + 11 * i) * s / 1.5) + 4)
+            org = (x0 + 3, round((17 + 15 * i) * text_scale))
             cv2.putText(out, text, org, font, font_scale, (0, 0, 0), 3, cv2.LINE_AA)
             cv2.putText(out, text, org, font, font_scale, (255, 255, 255), 1, cv2.LINE_AA)
     return np.asarray(out, dtype=np.uint8)

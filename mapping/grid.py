@@ -170,6 +170,11 @@ class OccupancyGrid:
             return float(x), float(y)
         return x, y
 
+    @overload
+    def contains(self, col: int, row: int) -> bool: ...
+    @overload
+    def contains(self, col: npt.ArrayLike, row: npt.ArrayLike) -> npt.NDArray[np.bool_]: ...
+
     def contains(self, col: npt.ArrayLike, row: npt.ArrayLike) -> bool | npt.NDArray[np.bool_]:
         """Whether cell ``(col, row)`` is inside the grid (element-wise for arrays)."""
         c = np.asarray(col)

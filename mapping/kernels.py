@@ -10,8 +10,9 @@ most once per reading. Geometry and formulas are documented in :mod:`mapping.sen
 Speed: the Gaussians are read from small lookup tables (:func:`gaussian_tables`) instead of calling
 ``exp``/``atan2`` per cell — the free region (the bulk of every beam) costs a few multiplications, one
 division and two table reads per cell. Tables are indexed by squared quantities, so no square root is taken
-in the free region; the angle off the beam axis is ``asin(across / d)``, exact up to the table step
-(relative error of a Gaussian factor below 1e-3). The obstacle band (a few cells per row) uses ``exp``.
+in the free region; the angle off the beam axis is ``asin(across / d)``, exact up to the table step (at the
+default parameters a ring differs from exact ``exp``/``atan2`` by < 2e-4 per cell, see the tests). The
+obstacle band (a few cells per row) uses ``exp``. About 4 ns per cell on the development machine.
 
 Arguments are plain scalars and arrays (numba cannot take the dataclasses): ``values`` float32 (rows, cols),
 ``observed`` bool, same shape; ``ox, oy`` the world position of the lower-left corner of cell (0, 0),
@@ -28,6 +29,9 @@ import numpy as np
 import numpy.typing as npt
 
 TABLE_SIZE = 4096
+# Cell centres this close (in cells) outside a beam's edge still count as inside: the boundary is inclusive,
+# and this keeps e.g. the sensor's own cell in its beam whatever the rounding of the span arithmetic.
+_EDGE = 1e-6
 
 
 def gaussian_tables(
@@ -84,8 +88,8 @@ def _row_span(  # noqa: PLR0917
 
 @numba.njit(cache=True, inline="always")
 def _row_bounds(sy: float, reach: float, oy: float, res: float, rows: int) -> tuple[int, int]:
-    r0 = max(0, math.ceil((sy - reach - oy) / res - 0.5))
-    r1 = min(rows - 1, math.floor((sy + reach - oy) / res - 0.5))
+    r0 = max(0, math.ceil((sy - reach - oy) / res - 0.5 - _EDGE))
+    r1 = min(rows - 1, math.floor((sy + reach - oy) / res - 0.5 + _EDGE))
     return r0, r1
 
 
@@ -93,8 +97,8 @@ def _row_bounds(sy: float, reach: float, oy: float, res: float, rows: int) -> tu
 def _col_bounds(  # noqa: PLR0917
     sx: float, lo: float, hi: float, ox: float, res: float, cols: int
 ) -> tuple[int, int]:
-    c0 = max(0, math.ceil((sx + lo - ox) / res - 0.5))
-    c1 = min(cols - 1, math.floor((sx + hi - ox) / res - 0.5))
+    c0 = max(0, math.ceil((sx + lo - ox) / res - 0.5 - _EDGE))
+    c1 = min(cols - 1, math.floor((sx + hi - ox) / res - 0.5 + _EDGE))
     return c0, c1
 
 

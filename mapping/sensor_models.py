@@ -60,13 +60,16 @@ class GaussianSensorModel:
     the obstacle half-thickness is ``t = cutoff_sigmas · σ_r``. Cell values become ``clip(v + Δ, −1, 1)``.
     """
 
-    beam_half_width_rad: float = 0.2  # ≈ 11.5°: the 16 beams 22.5° apart just about tile the ring
+    # 15°, a Polaroid transducer's main lobe. The 16 beams sit 22.5° apart on an 18 cm ring, so cones of
+    # ±11.25° would leave a 7 cm sliver dead ahead (between the two front sensors) that is never painted
+    # while the robot drives straight; at ±15° the neighbouring cones close it about 0.5 m out.
+    beam_half_width_rad: float = 0.2618
     free_amplitude: float = 0.3
     free_radial_sigma_frac: float = 0.75
-    free_angular_sigma_rad: float = 0.15
+    free_angular_sigma_rad: float = 0.2
     occupied_amplitude: float = 0.6
     occupied_radial_sigma_m: float = 0.05
-    occupied_angular_sigma_rad: float = 0.1
+    occupied_angular_sigma_rad: float = 0.12
     cutoff_sigmas: float = 2.0
 
     def __post_init__(self) -> None:
@@ -105,7 +108,7 @@ class LogOddsSensorModel:
     p_miss: float = 0.4
     p_min: float = 0.1192
     p_max: float = 0.971
-    beam_half_width_rad: float = 0.2
+    beam_half_width_rad: float = 0.2618  # as GaussianSensorModel's
     hit_half_thickness_m: float = 0.05
 
     def __post_init__(self) -> None:

@@ -51,7 +51,7 @@ def sim_pty(*extra_args: str, world: str = "bu-lab", speed: float = 10.0, seed: 
     simulator does not print its pty line within ``START_TIMEOUT_S``, AssertionError if it does not exit 0
     on SIGTERM.
     """
-    cmd = [sys.executable, "-m", "b14d.cli", "-q", "sim", "--pty", "--world", world, "--speed", str(speed),
+    cmd = [sys.executable, "-m", "b14d.cli", "sim", "--pty", "--world", world, "--speed", str(speed),
            "--seed", str(seed), *extra_args]
     with tempfile.TemporaryFile() as err:
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL, cwd=REPO_ROOT)
@@ -61,7 +61,13 @@ def sim_pty(*extra_args: str, world: str = "bu-lab", speed: float = 10.0, seed: 
             if not line.startswith("pty: "):
                 raise RuntimeError(f"b14d sim printed {line!r} first, expected 'pty: /dev/pts/N'; {_stderr(err)}")
             path = line.removeprefix("pty: ").strip()
-            yield SimPty(path=path, url=f"pty://{path}?speed={speed:g}", speed=speed, process=proc)
+            try:
+                yield SimPty(path=path, url=f"pty://{path}?speed={speed:g}", speed=speed, process=proc)
+            except BaseException as exc:
+                # The simulator's log (its firmware stats at exit) explains most failures: attach it.
+                _stop(proc)
+                exc.add_note(f"b14d sim {_stderr(err)}")
+                raise
         finally:
             status = _stop(proc)
             if proc.stdout is not None:

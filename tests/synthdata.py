@@ -59,6 +59,10 @@ def make_samples(n: int, seed: int = 0) -> list[Sample]:
         heading = rng.uniform(-math.pi, math.pi)
         x, y = x + rng.uniform(-1, 1), y + rng.uniform(-1, 1)
         vis_bias = rng.normal(0.0, 0.04)  # per-run camera tilt / lighting: common to all columns
+        # Sonars that miss this wall see the rest of the room: per-run distances that shrink smoothly
+        # as the robot advances (not fresh noise at every snapshot).
+        side_base = rng.uniform(0.6, MAX_RANGE_M, 16)
+        side_rate = np.cos(np.concatenate([FRONT_BEARINGS, np.radians(-101.25 - 22.5 * np.arange(8))]))
         for trav in travel:
             if len(samples) >= n:
                 break
@@ -79,9 +83,11 @@ def make_samples(n: int, seed: int = 0) -> list[Sample]:
             miss = rng.random(8) < p_miss
             over = np.where(rng.random(8) < 0.1, MAX_RANGE_M, r + rng.uniform(0.2, 1.5, 8))
             r = np.where(miss & hits, over, r)
-            others = rng.uniform(0.4, MAX_RANGE_M, 8)
-            sonar[:8] = np.clip(np.where(hits, r, others), 0.05, MAX_RANGE_M)
-            sonar[8:] = np.clip(rng.uniform(0.3, 4.5, 8), 0.05, MAX_RANGE_M)
+            advanced = run_len - trav
+            others = side_base - advanced * side_rate + rng.normal(0.0, 0.03, 16)
+            sonar[:8] = np.where(hits, r, others[:8])
+            sonar[8:] = others[8:]
+            sonar = np.clip(sonar, 0.05, MAX_RANGE_M)
             # --- visual sonar
             vis_inc = np.abs(VISUAL_BEARINGS - psi)
             vis_dist = np.where(vis_inc < math.radians(85), perp / np.maximum(np.cos(vis_inc), 1e-3), 10.0)

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
-from b14d.artmap import ArtmapError, FuzzyARTMAP, NotFittedError
+from b14d.artmap import ArtmapError, FuzzyARTMAP, NotFittedError, kernels
 
 ALPHA = 0.01
 
@@ -130,12 +132,27 @@ def test_distributed_cam_rule_hand_worked() -> None:
     np.testing.assert_allclose(
         _two_category_net(power=1.0, use_counts=True).predict_proba(q), [[y0 / (y0 + y1), y1 / (y0 + y1)]]
     )
-    np.testing.assert_allclose(_two_category_net(power=2.5).predict_proba(q)[0, 1], 4**2.5 / (4**2.5 + 0.255**-2.5))
+    for p in (2.5, 3.0, 4.0, 8.0, 16.0, 32.0):  # the unrolled powers and the general one
+        expected = 0.25**-p / (0.25**-p + 0.255**-p)
+        np.testing.assert_allclose(_two_category_net(power=p).predict_proba(q)[0, 1], expected, rtol=1e-9)
     np.testing.assert_array_equal(_two_category_net(test="wta").predict_proba(q), [[0.0, 1.0]])
     # inside the class-0 box: M − T0 = α·0.5, far below d1 → class 0 dominates
     assert _two_category_net().predict([[0.3, 0.4]])[0] == 0
     # exactly on the point box: y shared among point boxes only
     np.testing.assert_array_equal(_two_category_net().predict_proba([[0.75, 0.75]]), [[0.0, 1.0]])
+
+
+def test_distributed_weber_uses_distance_to_the_point_box_value() -> None:
+    net = _two_category_net(choice="weber", power=2.0)
+    q = [[0.5, 0.75]]
+    d = 2 / (ALPHA + 2) - net.choice_values(q)[0]  # T_max − T_j
+    y = d**-2.0
+    np.testing.assert_allclose(net.predict_proba(q)[0], y / y.sum(), rtol=1e-6)
+    np.testing.assert_array_equal(net.predict_proba([[0.75, 0.75]]), [[0.0, 1.0]])
+
+
+def test_default_power_is_the_measured_one() -> None:
+    assert FuzzyARTMAP().power == 4.0 and FuzzyARTMAP().use_counts is False
 
 
 def test_distributed_excludes_categories_at_or_below_uncommitted_value() -> None:
@@ -231,6 +248,8 @@ def test_bad_inputs_name_the_problem() -> None:
         net.fit([[0.5]], [0, 1])
     with pytest.raises(ArtmapError, match="dtype object"):
         net.fit([[0.5]], np.array([None]))
+    with pytest.raises(ArtmapError, match="no rows"):
+        net.fit(np.zeros((0, 2)), [])
     with pytest.raises(ArtmapError, match="permutation"):
         net.fit([[0.5], [0.6]], [0, 1], order=[0, 0])
     net.fit([[0.5, 0.5]], [0])
@@ -239,7 +258,7 @@ def test_bad_inputs_name_the_problem() -> None:
     with pytest.raises(ArtmapError, match="3 features"):
         net.partial_fit([[0.5, 0.5, 0.5]], [0])
     for bad in ({"alpha": 0.0}, {"beta": 0.0}, {"rho_bar": 1.5}, {"choice": "max"}, {"test": "vote"},
-                {"power": -1.0}, {"epsilon": 2.0}):
+                {"power": -1.0}, {"power": 64.0}, {"epsilon": 2.0}):
         with pytest.raises(ArtmapError, match=next(iter(bad))):
             FuzzyARTMAP(**bad)  # type: ignore[arg-type]
 
@@ -260,3 +279,88 @@ def test_get_set_params() -> None:
     with pytest.raises(ArtmapError, match="alpha"):
         net.set_params(alpha=5.0)
     assert net.alpha == 0.01
+
+
+def _reference_fit(X: np.ndarray, y: np.ndarray, rho_bar: float, alpha: float, eps: float, choice: str) -> tuple:
+    """The spec's training algorithm written plainly: sort, walk, match-track, commit (fast learning)."""
+    m = X.shape[1]
+    W: list[np.ndarray] = []
+    labels: list[int] = []
+    counts: list[int] = []
+    longest_walk = 0
+    t_u = alpha * m if choice == "cbd" else m / (alpha + 2 * m)
+    for a, cls in zip(X, y, strict=True):
+        A = np.concatenate([a, 1 - a])
+        match = [float(np.minimum(A, w).sum()) for w in W]
+        if choice == "cbd":
+            T = [s + (1 - alpha) * (m - float(w.sum())) for s, w in zip(match, W, strict=True)]
+        else:
+            T = [s / (alpha + float(w.sum())) for s, w in zip(match, W, strict=True)]
+        order = sorted((j for j in range(len(W)) if T[j] > t_u), key=lambda j: (-T[j], j))
+        rho_m = rho_bar * m
+        for step, j in enumerate(order):
+            longest_walk = max(longest_walk, step + 1)
+            if match[j] < rho_m:
+                continue
+            if labels[j] == cls:
+                W[j] = np.minimum(A, W[j])
+                counts[j] += 1
+                break
+            rho_m = match[j] + eps * m
+        else:
+            if rho_m <= m:
+                W.append(A.copy())
+                labels.append(int(cls))
+                counts.append(1)
+    return np.array(W), np.array(labels), np.array(counts), longest_walk
+
+
+@pytest.mark.parametrize(
+    ("rho_bar", "eps", "choice"),
+    [(0.0, -0.001, "cbd"), (0.0, 0.001, "cbd"), (0.5, -0.001, "cbd"), (0.0, 0.0001, "weber"), (0.3, -0.01, "weber")],
+)
+def test_kernel_matches_plain_reference(rho_bar: float, eps: float, choice: str) -> None:
+    # inputs on a 1/8 grid: sums are exact in float32, and ties (equal T) are frequent
+    rng = np.random.default_rng(11)
+    X = rng.integers(0, 9, (400, 3)) / 8
+    y = rng.integers(0, 3, 400)
+    W, labels, counts, longest_walk = _reference_fit(X, y, rho_bar, ALPHA, eps, choice)
+    assert longest_walk > kernels.TOP_K  # the search also runs past the partial selection
+    net = FuzzyARTMAP(rho_bar=rho_bar, epsilon=eps, choice=choice).fit(X, y)  # type: ignore[arg-type]
+    assert net.n_categories_ == len(W)
+    np.testing.assert_array_equal(net.weights_, W)
+    np.testing.assert_array_equal(net.category_labels_, labels)
+    np.testing.assert_array_equal(net.instance_counts_, counts)
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    n=st.integers(1, 60),
+    m=st.integers(1, 4),
+    rho_bar=st.sampled_from([0.0, 0.5, 0.9]),
+    choice=st.sampled_from(["cbd", "weber"]),
+    test=st.sampled_from(["distributed", "wta"]),
+    power=st.sampled_from([1.0, 2.5, 4.0, 16.0]),
+    use_counts=st.booleans(),
+)
+def test_learning_invariants(
+    seed: int, n: int, m: int, rho_bar: float, choice: str, test: str, power: float, use_counts: bool
+) -> None:
+    rng = np.random.default_rng(seed)
+    X = rng.integers(0, 5, (n, m)) / 4 if seed % 2 else rng.random((n, m))
+    y = rng.integers(0, 3, n)
+    net = FuzzyARTMAP(rho_bar=rho_bar, choice=choice, test=test, power=power,  # type: ignore[arg-type]
+                      use_counts=use_counts).fit(X, y)
+    W = np.asarray(net.weights_, dtype=np.float64)
+    assert ((W >= 0) & (W <= 1)).all()
+    assert (W[:, :m] + W[:, m:] <= 1 + 1e-6).all()  # boxes: lower corner u ≤ upper corner v = 1 − w_c
+    assert int(net.instance_counts_.sum()) == n  # MT−: every input is coded exactly once
+    # every training input lies in a box of its own class (boxes only grow)
+    inside = ((W[None, :, :m] <= X[:, None, :] + 1e-6) & (X[:, None, :] <= 1 - W[None, :, m:] + 1e-6)).all(axis=2)
+    same = net.category_labels_[None, :] == y[:, None]
+    assert (inside & same).any(axis=1).all()
+    P = net.predict_proba(X)
+    assert P.shape == (n, len(net.classes_))
+    assert (P >= 0).all()
+    np.testing.assert_allclose(P.sum(axis=1), 1.0, rtol=1e-9)

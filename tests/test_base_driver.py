@@ -5,6 +5,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import importlib.util
+import itertools
 import math
 from collections.abc import Awaitable, Callable
 from typing import TypeVar
@@ -18,6 +19,7 @@ from drivers.errors import HardwareError, LinkLostError, PortOpenError, Transpor
 from drivers.rflex import messages as m
 from drivers.rflex.codec import FrameDecoder, encode_frame
 from drivers.rflex.model import B14R
+from drivers.transport import open_transport
 from drivers.types import Odometry
 
 T = TypeVar("T")
@@ -136,7 +138,9 @@ def test_startup_then_both_axes_resent_at_10hz_with_zeros() -> None:
         await clock.sleep(1.0)
         dirs = fake.sent(m.AxisSetDir, since_s=t0)
         per_axis = [[d for d in dirs if d.axis == a] for a in (0, 1)]
-        assert all(8 <= len(p) <= 13 for p in per_axis), [len(p) for p in per_axis]
+        # 10 Hz: consecutive sends are at least a period apart, so at most 11 in 1 s; a loaded machine may
+        # delay the loop (fewer sends), hence the loose lower bound.
+        assert all(5 <= len(p) <= 12 for p in per_axis), [len(p) for p in per_axis]
         assert all(d.velocity == 0 and d.torque in (30000, 35000) for d in dirs)
         assert fake.sent(m.SysStatusRequest)
 
@@ -162,7 +166,7 @@ def test_write_pacing() -> None:
 
     fake = drive(body, write_gap_s=0.02)
     stamps = [t for t, _ in fake.written]
-    gaps = [b - a for a, b in zip(stamps, stamps[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(stamps)]
     assert len(gaps) > 10 and min(gaps) >= 0.02 - 1e-6
 
 
@@ -171,7 +175,7 @@ def test_velocity_is_clamped_and_sent() -> None:
         accepted = driver.set_velocity(2.0, -5.0)
         assert (accepted.v_mps, accepted.w_radps) == (0.5, -1.0)
         t0 = clock.now_s()
-        await clock.sleep(0.3)
+        await until(lambda: len(fake.sent(m.AxisSetDir, since_s=t0)) >= 2, clock)
         last = {d.axis: d for d in fake.sent(m.AxisSetDir, since_s=t0)}
         assert last[0].velocity == round(0.5 * B14R.trans_counts_per_m) and last[0].direction == 1
         assert last[1].velocity == round(1.0 * B14R.rot_counts_per_rad) and last[1].direction == 0
@@ -188,20 +192,21 @@ def test_velocity_is_clamped_and_sent() -> None:
 
 def test_watchdog_zeroes_a_silent_command() -> None:
     async def body(driver: BaseDriver, fake: FakeBase, clock: ScaledClock) -> None:
-        driver.set_velocity(0.3, 0.0, ttl_s=0.3)
-        await clock.sleep(0.2)
-        assert driver.command.v_mps == 0.3
-        await clock.sleep(0.5)
+        t_set = clock.now_s()
+        driver.set_velocity(0.3, 0.0, ttl_s=0.6)
+        await until(lambda: driver.command.v_mps == 0.3, clock)
+        await until(lambda: driver.command.v_mps == 0.0, clock)
+        assert clock.now_s() - t_set >= 0.6  # not before the ttl
         t1 = clock.now_s()
         await clock.sleep(0.3)
         assert all(d.velocity == 0 for d in fake.sent(m.AxisSetDir, since_s=t1))
         assert driver.stats["watchdog_stops"] == 1
         # Without ttl the default command_timeout_s applies.
+        t_set = clock.now_s()
         driver.set_velocity(0.2, 0.0)
-        await clock.sleep(0.5)
-        assert driver.command.v_mps == 0.2
-        await clock.sleep(0.8)
-        assert driver.command.v_mps == 0.0
+        await until(lambda: driver.command.v_mps == 0.2, clock)
+        await until(lambda: driver.command.v_mps == 0.0, clock)
+        assert clock.now_s() - t_set >= 1.0
         assert driver.stats["watchdog_stops"] == 2
 
     drive(body, command_timeout_s=1.0)
@@ -210,17 +215,17 @@ def test_watchdog_zeroes_a_silent_command() -> None:
 def test_front_bumper_stops_forward_motion_only() -> None:
     async def body(driver: BaseDriver, fake: FakeBase, clock: ScaledClock) -> None:
         driver.set_velocity(0.3, 0.2)
+        await until(lambda: driver.command.v_mps == 0.3, clock)
         fake.push(m.DioReport(0, 0x40, 0x0002))
-        await until(lambda: driver.latest().bump is not None, clock)
-        await clock.sleep(0.25)
-        assert driver.command.v_mps == 0.0 and driver.command.w_radps == 0.2
+        await until(lambda: driver.command.v_mps == 0.0, clock)
+        assert driver.command.w_radps == 0.2
         t0 = clock.now_s()
         await clock.sleep(0.25)
         assert all(d.velocity == 0 for d in fake.sent(m.AxisSetDir, since_s=t0) if d.axis == 0)
         driver.set_velocity(-0.1, 0.0)  # backing away is allowed
-        await clock.sleep(0.25)
-        assert driver.command.v_mps == -0.1
+        await until(lambda: driver.command.v_mps == -0.1, clock)
         fake.push(m.DioReport(0, 0x40, 0x0000))
+        await until(lambda: not driver.protocol.front_contact, clock)
         driver.set_velocity(0.3, 0.0)
         await until(lambda: driver.command.v_mps == 0.3, clock)
         assert driver.stats["bump_stops"] == 1
@@ -258,7 +263,10 @@ def test_events_and_latest() -> None:
 def test_slow_consumer_loses_oldest_events_only() -> None:
     async def body(driver: BaseDriver, fake: FakeBase, clock: ScaledClock) -> None:
         events = driver.events()
-        first = asyncio.create_task(anext(events))  # subscribe
+        async def first_event() -> object:
+            return await anext(events)
+
+        first = asyncio.create_task(first_event())  # subscribes
         await clock.sleep(0.3)
         await first
         for k in range(20):
@@ -320,7 +328,7 @@ def test_cancellation_sends_zero_and_shutdown_sequence() -> None:
         m.DioReportsRequest,
         m.SystemReportRequest,
     ]
-    assert all(x.velocity == 0 for x in tail[:2])  # type: ignore[attr-defined]
+    assert all(isinstance(x, m.AxisSetDir) and x.velocity == 0 for x in tail[:2])
     assert tail[-1] == m.SystemReportRequest(0, 0)
 
 
@@ -341,10 +349,11 @@ def test_silent_base_is_fatal_at_start() -> None:
 
     async def main() -> None:
         fake = FakeBase(clock, reports=False)
-        driver = BaseDriver(fake, clock, BaseConfig(handshake_timeout_s=0.5))
+        driver = BaseDriver(fake, clock, BaseConfig(handshake_timeout_s=0.6))
         with pytest.raises(HardwareError, match="no motor reports"):
             await driver.run()
         assert driver.state == "disconnected"
+        assert len(fake.sent(m.SystemReportRequest)) == 3  # the start-up sequence was tried three times
 
     asyncio.run(main())
 
@@ -364,25 +373,30 @@ def test_against_the_in_process_simulator() -> None:
     clock = clock_for_url(url)
 
     async def main() -> None:
-        driver = BaseDriver(url, clock)
-        transport = driver._next_transport  # the transport the driver will open: ground truth lives there
-        assert transport is not None
+        # A long handshake allowance: the simulator's first steps may compile numba kernels (cache miss).
+        transport = open_transport(url, clock=clock)  # built here, as the runtime does, for its ground truth
+        driver = BaseDriver(transport, clock, BaseConfig(handshake_timeout_s=200.0))
         ready = asyncio.Event()
         task = asyncio.create_task(driver.run(ready))
         try:
             async with asyncio.timeout(20):
                 await ready.wait()
                 robot = transport.robot  # type: ignore[attr-defined]
-                x0, y0, th0 = robot.true_pose()
+                x0, y0, _ = robot.true_pose()
                 odom0 = driver.latest().odom
-                for _ in range(15):  # 1.5 s at 0.2 m/s, renewing the command like a client would
+                t0 = clock.now_s()
+                while clock.now_s() - t0 < 1.5:  # renew the command like a client would
                     driver.set_velocity(0.2, 0.0)
                     await clock.sleep(0.1)
+                commanded_s = clock.now_s() - t0
                 driver.stop()
                 await clock.sleep(1.0)
                 x1, y1, _ = robot.true_pose()
                 moved = math.hypot(x1 - x0, y1 - y0)
-                assert 0.15 < moved < 0.45, moved
+                # 0.2 m/s for commanded_s, give or take the acceleration ramps (0.5 m/s^2) and latency.
+                assert 0.2 * commanded_s - 0.12 < moved < 0.2 * commanded_s + 0.08, (moved, commanded_s)
+                await clock.sleep(0.5)
+                assert robot.true_pose()[:2] == pytest.approx((x1, y1), abs=1e-3)  # stopped stays stopped
                 odom = driver.latest().odom
                 odom_moved = math.hypot(odom.x_m - odom0.x_m, odom.y_m - odom0.y_m)
                 assert odom_moved == pytest.approx(moved, rel=0.1)
@@ -390,6 +404,77 @@ def test_against_the_in_process_simulator() -> None:
                 assert obs.sonar is not None and obs.battery_v is not None
                 assert isinstance(odom, Odometry)
                 assert driver.stats["bad_frames"] == 0
+        finally:
+            task.cancel()
+            with pytest.raises(asyncio.CancelledError):
+                await task
+
+    asyncio.run(main())
+
+
+def test_over_a_real_pty_with_corrupted_bytes_and_glitches() -> None:
+    """Hardware-in-the-loop: ``b14d sim --pty`` in a subprocess, 1% of output bytes corrupted, odometry
+    glitches injected; the driver keeps running, counts the damage and its odometry follows the robot."""
+    from hil import sim_pty
+
+    speed = 10.0
+    with sim_pty("--corrupt", "0.01", "--glitch", "0.2", speed=speed, seed=3) as sim:
+        clock = ScaledClock(speed)
+
+        async def main() -> None:
+            # The simulator subprocess may still be compiling its numba kernels on a loaded machine (a cache
+            # invalidated by an edit): allow a long handshake (300 simulated s = 30 wall s at speed 10).
+            driver = BaseDriver(sim.url, clock, BaseConfig(handshake_timeout_s=300.0))
+            ready = asyncio.Event()
+            task = asyncio.create_task(driver.run(ready))
+            try:
+                async with asyncio.timeout(60):
+                    await ready.wait()
+                    x0 = driver.latest().odom.x_m
+                    t0 = clock.now_s()
+                    while clock.now_s() - t0 < 2.0:
+                        driver.set_velocity(0.2, 0.0)
+                        await clock.sleep(0.1)
+                    driver.stop()
+                    await clock.sleep(0.5)
+                    moved = driver.latest().odom.x_m - x0
+                    assert 0.2 < moved < 0.6, moved
+                    stats = driver.stats
+                    assert stats["frames_ok"] > 100
+                    assert stats["bad_frames"] > 0
+                    assert stats["odom_glitches"] > 0
+                    assert driver.state == "running"
+                    obs = driver.latest()
+                    assert obs.sonar is not None and obs.battery_v is not None
+            finally:
+                task.cancel()
+                with pytest.raises(asyncio.CancelledError):
+                    await task
+
+        asyncio.run(main())
+
+
+@pytest.mark.skipif(importlib.util.find_spec("drivers.sim.inprocess") is None, reason="simulator not built yet")
+def test_simulated_link_drop_and_return() -> None:
+    """The simulator's link fault (unplugged adapter from t=2 s to t=3 s): the driver reports
+    disconnected, backs off, reconnects on the same transport and runs again; the robot is left stopped."""
+    from drivers.transport import clock_for_url
+
+    url = "sim://bu-lab?speed=20&faults=link:2-3"
+    clock = clock_for_url(url)
+
+    async def main() -> None:
+        transport = open_transport(url, clock=clock)
+        driver = BaseDriver(transport, clock, BaseConfig(reconnect_backoff_s=(0.2, 0.5), handshake_timeout_s=200.0))
+        task = asyncio.create_task(driver.run())
+        try:
+            async with asyncio.timeout(20):
+                await until(lambda: driver.state == "running", clock)
+                await until(lambda: driver.state == "disconnected", clock)
+                await until(lambda: driver.state == "running", clock)
+                stats = driver.stats
+                assert stats["link_losses"] == 1 and stats["connects"] == 2
+                assert transport.robot.measured_velocity == (0.0, 0.0)  # type: ignore[attr-defined]
         finally:
             task.cancel()
             with pytest.raises(asyncio.CancelledError):

@@ -308,3 +308,21 @@ def test_sim_url_may_name_a_builtin_world() -> None:
         assert next_frame(cam).image.shape == (48, 64)
     with pytest.raises(CameraError, match="no-such-world"):
         open_camera("sim://no-such-world", pose_fn=lambda: (0.0, 0.0, 0.0))
+
+
+def test_culling_never_changes_the_picture() -> None:
+    from drivers.sim.world import Cylinder, FloorMark
+
+    room = Wall(points=((0.0, 0.0), (4.0, 0.0), (4.0, 3.0), (0.0, 3.0)), closed=True, material="smooth")
+    box = Wall(points=((2.0, 1.0), (2.5, 1.0), (2.5, 1.4), (2.0, 1.4)), closed=True, material="styrofoam")
+    world = World(name="w", start=(0.5, 0.5, 0.0), walls=(room, box),
+                  cylinders=(Cylinder(center=(1.0, 2.2), radius=0.15, material="smooth"),),
+                  floor_marks=(FloorMark(points=((0.3, 1.5), (3.5, 1.7)), width_m=0.05),))
+    rng = np.random.default_rng(3)
+    for pan in (0.0, 50.0):
+        fast = SimCamera(world, lambda: (0.0, 0.0, 0.0), SimCameraParams(width_px=80, height_px=60, pan_deg=pan))
+        slow = SimCamera(world, lambda: (0.0, 0.0, 0.0),
+                         SimCameraParams(width_px=80, height_px=60, pan_deg=pan, cull=False))
+        for _ in range(25):
+            pose = (float(rng.uniform(0.2, 3.8)), float(rng.uniform(0.2, 2.8)), float(rng.uniform(-3.2, 3.2)))
+            np.testing.assert_array_equal(fast.capture(pose), slow.capture(pose))

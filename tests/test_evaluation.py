@@ -146,6 +146,24 @@ def test_reproducible_and_independent_of_jobs(synth: Dataset) -> None:
     assert med.results[Combination(2, 4)].zeta_cm != pytest.approx(a.results[Combination(2, 4)].zeta_cm, abs=1e-9)
 
 
+class FailingClassifier(RecordingClassifier):
+    """Fails to train on 4-feature inputs (and works on the parent's 2-feature warm-up)."""
+
+    def __init__(self, **params: Any) -> None:
+        super().__init__([], **params)
+
+    def fit(self, X: np.ndarray, y: np.ndarray) -> RecordingClassifier:
+        if X.shape[1] == 4:
+            raise ValueError("stand-in network refuses 4 features")
+        return super().fit(X, y)
+
+
+def test_worker_failure_surfaces(synth: Dataset) -> None:
+    cfg = EvalConfig(combinations=(Combination(2, 0), Combination(2, 2)))
+    with pytest.raises(ValueError, match="refuses 4 features"):
+        evaluate(synth, cfg, jobs=2, factory=FailingClassifier)
+
+
 def test_missing_modality_and_missing_cells(synth: Dataset) -> None:
     n = 200
     V = synth.V[:n].copy()
@@ -204,7 +222,7 @@ def test_eval_cli_end_to_end(tmp_path: Path, capsys: pytest.CaptureFixture[str])
     assert (out / "baselines.csv").read_text().splitlines()[0] == "name,zeta_cm"
     for name in ("fig3a_bin_counts.png", "fig3b_sector_counts.png", "fig4a_sector_error_s4.png",
                  "fig5a_sector_error_min_s4_s5.png", "fig6a_sector_error_best_fusion.png",
-                 "fig5b_6b_error_vs_distance.png", "categories.png", "pruning.png"):
+                 "fig5b_6b_error_vs_distance.png", "fig4_signed_error_s4_s5.png", "categories.png", "pruning.png"):
         assert (out / name).read_bytes()[:8] == PNG_MAGIC, name
 
 

@@ -67,13 +67,14 @@ def test_pgm_is_flipped_top_row_first(tmp_path: Path) -> None:
     g = OccupancyGrid(0.5, 0.4, 0.1)  # 5 columns x 4 rows
     for _ in range(20):
         g.integrate((0.05, 0.05, 0.0), [0.3], [0.0])  # row 0 only: free then the obstacle at x = 0.35
-    assert g.trinary()[0].tolist() == [-1, -1, -1, 1, 0] or g.trinary()[0, 3] == 1
+    assert g.trinary()[0].tolist() == [-1, -1, -1, 1, 1]
+    assert not g.trinary()[1:].any()
     _, pgm = save_map(g, tmp_path / "tiny")
     img = decode_pgm(pgm.read_bytes())
     assert img.shape == (4, 5)
     # Grid row 0 (at the origin's y) is the image's bottom row.
-    assert img[3, 3] == 0 and (img[:3] == 205).all()
-    assert img[3, 0] == 254
+    assert img[3].tolist() == [254, 254, 254, 0, 0]
+    assert (img[:3] == 205).all()
 
 
 def test_yaml_free_thresh_keeps_unknown_unknown(tmp_path: Path) -> None:

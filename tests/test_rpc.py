@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import functools
+import math
 from collections.abc import AsyncIterator, Callable, Coroutine
 from pathlib import Path
 from typing import Any
@@ -24,13 +25,16 @@ from b14d.runtime import Daemon
 from drivers.clock import Clock, ScaledClock
 from drivers.types import Observation, Odometry, SonarScan, VelocityCommand
 
+ASYNC_TEST_TIMEOUT_S = 90.0
+
 
 def arun(fn: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
     """Run an async test body in a fresh event loop (no asyncio plugin is installed)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
-        asyncio.run(fn(*args, **kwargs))
+        # A bound well inside pytest-timeout's, so a hang fails with the traceback of the stuck await.
+        asyncio.run(asyncio.wait_for(fn(*args, **kwargs), ASYNC_TEST_TIMEOUT_S))
 
     return wrapper
 
@@ -67,6 +71,8 @@ class FakeBase:
         return Odometry(self.clock.now_s(), 1.0, 2.0, 0.5, 0.0, 0.0)
 
     def set_velocity(self, v_mps: float, w_radps: float, ttl_s: float | None = None) -> VelocityCommand:
+        if not (math.isfinite(v_mps) and math.isfinite(w_radps)):
+            raise ValueError("velocity must be finite")  # as BaseDriver does
         cmd = VelocityCommand(float(np.clip(v_mps, -self.max_v_mps, self.max_v_mps)),
                               float(np.clip(w_radps, -self.max_w_radps, self.max_w_radps)))
         self.commands.append((cmd.v_mps, cmd.w_radps, ttl_s))
@@ -175,7 +181,7 @@ async def test_bad_requests_get_clear_errors_and_the_daemon_keeps_answering(tmp_
             assert base.commands == [(0.0, 0.0, None)]  # only the stop of the initial switch to idle
             sock.close()
     finally:
-        ctx.term()
+        ctx.destroy(linger=0)
     assert base.shutdown
 
 
@@ -215,7 +221,7 @@ async def test_status_velocity_stop_behavior(tmp_path: Path) -> None:
             assert helped["commands"]["velocity"]["args"] == ["ttl_s", "v_mps", "w_radps"]
             sock.close()
     finally:
-        ctx.term()
+        ctx.destroy(linger=0)
 
 
 @arun
@@ -240,7 +246,7 @@ async def test_velocity_refused_while_an_autonomous_behaviour_drives(tmp_path: P
             assert (await request(sock, {"cmd": "velocity", "v_mps": 0.1}))["ok"]
             sock.close()
     finally:
-        ctx.term()
+        ctx.destroy(linger=0)
 
 
 @arun
@@ -273,7 +279,7 @@ async def test_dealer_clients_with_and_without_delimiter_and_many_at_once(tmp_pa
             for c in [dealer, *clients]:
                 c.close()
     finally:
-        ctx.term()
+        ctx.destroy(linger=0)
 
 
 @arun
@@ -292,7 +298,7 @@ async def test_oversized_request_drops_only_that_peer(tmp_path: Path) -> None:
             big.close()
             other.close()
     finally:
-        ctx.term()
+        ctx.destroy(linger=0)
 
 
 @arun

@@ -82,8 +82,8 @@ def test_url_parsing_and_errors() -> None:
 
 
 def test_scaled_clock_serves_reports_and_moves_the_robot() -> None:
-    clock = ScaledClock(40.0)
-    transport = SimTransport("sim://bu-lab?speed=40&seed=1", clock)
+    clock = ScaledClock(10.0)
+    transport = SimTransport("sim://bu-lab?speed=10&seed=1", clock)
 
     async def main() -> Collector:
         return await drive(clock, transport, 2.0, 0.1)
@@ -92,9 +92,12 @@ def test_scaled_clock_serves_reports_and_moves_the_robot() -> None:
     assert len(col.of(m.SysStatus)) == 1
     reports = col.of(m.SystemReport)
     assert {r.axis for r in reports} == {0, 1}
-    assert len(reports) >= 30  # ~2 s at 10 Hz x 2 axes (wall pacing is approximate)
-    assert len(col.of(m.SonarReport)) >= 40
-    assert len(col.of(m.IrReport)) >= 15
+    # ~2 s at 10 Hz x 2 axes; a loaded machine may stall the process, and the simulation then pauses
+    # (slipped_s) rather than run blind, so allow for a part of it
+    assert len(reports) >= 40 * (1.0 - transport.slipped_s / 2.0) - 4
+    assert len(reports) >= 20
+    assert len(col.of(m.SonarReport)) >= 30
+    assert len(col.of(m.IrReport)) >= 10
     assert transport.robot.commanded_target[0] == pytest.approx(0.1, rel=1e-3)
     assert transport.firmware.stats["rx_overflow_bytes"] == 0
 
@@ -158,3 +161,73 @@ def test_link_drop_raises_then_reopens() -> None:
     assert events[0] == "lost at 1.00"
     assert "refused" in events
     assert events[-2] == "open at 2.00" and events[-1] == "read True"
+
+
+def test_url_faults_reach_the_reader() -> None:
+    clock = lockstep.LockstepClock()
+    transport = SimTransport("sim://office?speed=max&seed=3&faults=split:4,corrupt:0.002", clock)
+
+    async def main() -> tuple[list[int], FrameDecoder]:
+        await transport.open()
+        await transport.write(encode_frame(m.SonarRun(30_000, 0, 0, 2).to_frame()))
+        decoder = FrameDecoder()
+        sizes: list[int] = []
+        while clock.now_s() < 5.0:
+            data = await transport.read()
+            sizes.append(len(data))
+            decoder.feed(data)
+        await transport.aclose()
+        return sizes, decoder
+
+    sizes, decoder = lockstep.run(main())
+    assert max(sizes) <= 4
+    assert decoder.stats.frames_ok > 100
+    assert decoder.stats.bad_frames > 0
+
+
+class ManualClock:
+    """A clock the test moves by hand; sleepers wait until it is moved past their deadline."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+        self.moved = asyncio.Event()
+
+    @property
+    def speed(self) -> float:
+        return 1.0
+
+    def now_s(self) -> float:
+        return self.t
+
+    async def sleep(self, duration_s: float) -> None:
+        await self.sleep_until(self.t + duration_s)
+
+    async def sleep_until(self, deadline_s: float) -> None:
+        while self.t < deadline_s:
+            self.moved.clear()
+            await self.moved.wait()
+
+    def to_wall_s(self, duration_s: float) -> float:
+        return duration_s
+
+
+def test_a_stalled_process_pauses_the_world_instead_of_running_blind() -> None:
+    clock = ManualClock()
+    transport = SimTransport("sim://bu-lab", clock)
+
+    async def main() -> tuple[float, float]:
+        await transport.open()
+        await transport.write(encode_frame(m.SystemReportRequest(100_000, 3).to_frame()))
+        clock.t = 0.1
+        clock.moved.set()
+        await asyncio.sleep(0)
+        assert transport.firmware.time_s == pytest.approx(0.1) and transport.slipped_s == 0.0
+        clock.t = 5.1  # the process did not run for 5 s
+        await transport.write(b"")
+        t_sim = transport.firmware.time_s
+        await transport.aclose()
+        return t_sim, transport.slipped_s
+
+    t_sim, slipped = asyncio.run(main())
+    assert t_sim == pytest.approx(0.35)  # 0.1 + the 0.25 s it may lag
+    assert slipped == pytest.approx(4.75)

@@ -230,6 +230,28 @@ def test_ground_truth_distance_ahead() -> None:
     assert r.true_free_travel() < r.true_distance_ahead()  # the body's flank meets a slanted wall first
 
 
+def test_free_travel_is_the_swept_disk_distance() -> None:
+    w = big_room(Wall(points=((3.0, -3.0), (3.0, 3.0)), closed=False, material="smooth"))
+    r = SimRobot(w, seed=0)
+    assert r.true_free_travel() == pytest.approx(3.0 - BODY)
+    r.set_pose(0.0, 0.0, math.radians(30.0))
+    # a slanted wall meets the flank first: the centre needs to come within BODY of the wall plane
+    assert r.true_free_travel() == pytest.approx((3.0 - BODY) / math.cos(math.radians(30.0)))
+    # a wall end (vertex) beside the path: the disk grazes it
+    w2 = big_room(Wall(points=((2.0, 0.1), (2.0, 3.0)), closed=False, material="smooth"))
+    r2 = SimRobot(w2, seed=0)
+    assert r2.true_free_travel() == pytest.approx(2.0 - math.sqrt(BODY**2 - 0.1**2))
+    # a cylinder ahead
+    r3 = SimRobot(big_room(cylinders=(Cylinder(center=(2.0, 0.0), radius=0.3, material="smooth"),)), seed=0)
+    assert r3.true_free_travel() == pytest.approx(2.0 - 0.3 - BODY)
+    # driving that far stops at exactly that contact (no floor drift: it would veer away from the wall end)
+    r2 = SimRobot(w2, SimParams(drive=replace(DriveParams(), drift_rad_per_m=0.0)), seed=0)
+    r2.set_axis_target(0, 0.5, 1.0)
+    run(r2, 8.0)
+    assert r2.true_pose()[0] == pytest.approx(2.0 - math.sqrt(BODY**2 - 0.1**2), abs=0.003)
+    assert r2.bumper_panels()[0] & 0b0010  # the +22.5 deg sector (contact about 34 deg left)
+
+
 def test_set_pose_rejects_overlap_and_axis_validation() -> None:
     r = SimRobot(big_room(Wall(points=((1.0, -1.0), (1.0, 1.0)), closed=False, material="smooth")), seed=0)
     with pytest.raises(ValueError, match="overlaps"):
@@ -240,3 +262,18 @@ def test_set_pose_rejects_overlap_and_axis_validation() -> None:
         r.step(0.0)
     with pytest.raises(ValueError, match="ring_index"):
         r.fire_sonar(16)
+
+
+def test_bad_parameters_raise_config_errors_naming_the_field() -> None:
+    from drivers.errors import ConfigError
+    from drivers.sim.physics import BatteryParams
+    from drivers.sim.sonar import SonarModel
+
+    with pytest.raises(ConfigError, match="max_trans_accel_mps2"):
+        DriveParams(max_trans_accel_mps2=0.0)
+    with pytest.raises(ConfigError, match="capacity_ah"):
+        BatteryParams(capacity_ah=0.0)
+    with pytest.raises(ConfigError, match="n_rays"):
+        SonarModel(n_rays=0)
+    with pytest.raises(ConfigError, match="ring_radius_m"):
+        SimParams(ring_radius_m=0.0)

@@ -105,3 +105,61 @@ def test_pty_survives_the_host_reopening_it_and_failsafe_stops(sim: SimPty) -> N
     trans = [x for x in msgs if isinstance(x, m.SystemReport) and x.axis == 0]
     assert len(trans) > 10, "reports keep flowing after the reopen"
     assert trans[-1].velocity == 0
+
+
+def test_cli_fault_knobs_build_the_fault_config() -> None:
+    from b14d.cli import build_parser
+    from b14d.commands.sim import fault_config
+
+    args = build_parser().parse_args(["sim", "--pty", "--corrupt", "0.01", "--split", "8", "--link-drop", "5:6",
+                                      "--faults", "glitch:0.001,link:1-2"])
+    cfg = fault_config(args)
+    assert cfg is not None
+    assert (cfg.corrupt_p, cfg.split_max_bytes, cfg.odom_glitch_p) == (0.01, 8, 0.001)
+    assert cfg.link_drops == ((1.0, 2.0), (5.0, 6.0))
+    assert fault_config(build_parser().parse_args(["sim", "--pty"])) is None
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["sim", "--pty", "--link-drop", "6:5"])
+
+
+def _count_status_replies(stall_s: float) -> int:
+    """In-process PtyServer at speed 2: write 10 SYS_STATUS requests at once (90 bytes, more than the
+    firmware's 64-byte input buffer), blocking the event loop for ``stall_s`` wall seconds meanwhile.
+    (A low speed, so that ordinary scheduling jitter of a loaded machine does not look like a stall.)"""
+    from drivers.clock import ScaledClock
+    from drivers.sim.firmware import Firmware
+    from drivers.sim.pty_server import PtyServer
+    from drivers.sim.robot import SimRobot
+    from drivers.sim.world import load_world
+
+    clock = ScaledClock(2.0)
+    server = PtyServer(Firmware(SimRobot(load_world("bu-lab"))), clock)
+
+    async def main() -> int:
+        import asyncio
+
+        async with server:
+            serve = asyncio.ensure_future(server.serve())
+            port = serial.Serial(server.path, 115200, timeout=0)
+            try:
+                await clock.sleep(0.2)
+                port.write(encode_frame(m.SysStatusRequest().to_frame()) * 10)
+                time.sleep(stall_s)  # noqa: ASYNC251 - blocks the loop on purpose: the server reads the burst late
+                await clock.sleep(0.5)
+                decoder = FrameDecoder()
+                return sum(isinstance(m.decode_message(f), m.SysStatus) for f in decoder.feed(port.read(65536)))
+            finally:
+                port.close()
+                serve.cancel()
+                with pytest.raises(asyncio.CancelledError):
+                    await serve
+
+    import asyncio
+
+    return asyncio.run(main())
+
+
+def test_pty_server_floods_only_when_the_host_floods() -> None:
+    assert _count_status_replies(0.0) < 10, "a burst read as it came is a flood: commands get lost"
+    # read late (the server was not scheduled): the frames are spread over the time it was late
+    assert _count_status_replies(0.1) == 10

@@ -261,3 +261,45 @@ def test_the_frontal_ir_nearest_the_wall_fires_first(ir_number: int) -> None:
     best = max(frontal, key=lambda n: frontal[n])
     assert best == ir_number
     assert frontal[best] > 100
+
+
+def test_bu_lab_calibration_resembles_paper_figures_4_and_5() -> None:
+    """Regression guard for the calibration (full figures: ``python -m benchmarks sim_sensors``):
+    single raw sonars overestimate on average and are noisy; min(S4, S5) is far better, within 10-35 cm."""
+    world = load_world("bu-lab")
+    r = SimRobot(world, seed=11)
+    rng = np.random.default_rng(11)
+    s4: list[float] = []
+    s5: list[float] = []
+    true: list[float] = []
+    approaches = 0
+    while approaches < 60:
+        x, y, th = rng.uniform(0.2, 3.3), rng.uniform(0.2, 1.8), rng.uniform(-math.pi, math.pi)
+        if x > 2.0 and y > 1.0:
+            continue  # the notch of the L
+        try:
+            r.set_pose(x, y, th)
+        except ValueError:
+            continue
+        if r.true_distance_ahead() < 0.5:
+            continue
+        approaches += 1
+        while r.true_distance_ahead() > 0.1 and r.true_free_travel() > 0.05:
+            a, b = r.fire_sonar(0), r.fire_sonar(15)
+            s4.append(6.0 if a is None else a)
+            s5.append(6.0 if b is None else b)
+            true.append(r.true_distance_ahead())
+            x, y, th = r.true_pose()
+            step = min(0.2, r.true_free_travel() - 0.02)
+            try:
+                r.set_pose(x + step * math.cos(th), y + step * math.sin(th), th)
+            except ValueError:
+                break  # grazing a corner: end this approach
+    e4 = np.array(s4) - np.array(true)
+    e5 = np.array(s5) - np.array(true)
+    em = np.minimum(s4, s5) - np.array(true)
+    assert len(true) > 200
+    assert np.mean(e4) > 0.1 and np.mean(e5) > 0.1  # overestimates dominate the single sonars
+    # (the full calibration run gives 0.40 for this ratio)
+    assert np.mean(np.abs(em)) < 0.6 * min(np.mean(np.abs(e4)), np.mean(np.abs(e5)))
+    assert 0.10 < np.mean(np.abs(em)) < 0.35

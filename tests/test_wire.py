@@ -33,13 +33,16 @@ from b14d.wire import (
 from drivers.clock import ScaledClock
 from drivers.types import BumpState, IrScan, Odometry, SonarScan, VisualSonar
 
+ASYNC_TEST_TIMEOUT_S = 90.0
+
 
 def arun(fn: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
     """Run an async test body in a fresh event loop (no asyncio plugin is installed)."""
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> None:
-        asyncio.run(fn(*args, **kwargs))
+        # A bound well inside pytest-timeout's, so a hang fails with the traceback of the stuck await.
+        asyncio.run(asyncio.wait_for(fn(*args, **kwargs), ASYNC_TEST_TIMEOUT_S))
 
     return wrapper
 
@@ -171,35 +174,36 @@ async def test_publisher_sends_single_frames(tmp_path: Path) -> None:
         sub.close(linger=0)
         pub.close()
         pub.close()  # idempotent
-        ctx.term()
+        ctx.destroy(linger=0)
 
 
+@pytest.mark.parametrize("burst", [1, 2])
 @arun
-async def test_rate_limit_latest_wins(tmp_path: Path) -> None:
+async def test_rate_limit_latest_wins(tmp_path: Path, burst: int) -> None:
     ctx = zmq.asyncio.Context()
     clock = ScaledClock(1.0)
-    pub = Publisher(ctx, "tcp://127.0.0.1:0", clock, rates_hz={"odom": 5.0})
+    pub = Publisher(ctx, "tcp://127.0.0.1:0", clock, rates_hz={"odom": 5.0}, burst=burst)
     endpoint = pub.bind()
     assert not endpoint.endswith(":0")
     sub = await _subscriber(ctx, endpoint, "odom")
     runner = asyncio.create_task(pub.run(), name="publish")
     try:
         await _wait_connected(pub, sub, "odom")
-        await asyncio.sleep(0.3)  # let the probes' period pass (a pending probe is flushed meanwhile)
+        await asyncio.sleep(0.3 + burst / 5.0)  # the bucket refills meanwhile (a pending probe is flushed)
         while await sub.poll(50):
             await sub.recv()
-        await asyncio.sleep(0.25)
+        await asyncio.sleep(burst / 5.0 + 0.05)
         first = pub.next_seq("odom")
         coalesced0 = pub.coalesced
         for i in range(10):
             pub.publish("odom", {"i": i})
         got = []
-        while len(got) < 2:
+        while len(got) < burst + 1:
             got.append(decode(await asyncio.wait_for(sub.recv(), 2.0)))
-        # The burst became the first message at once and the newest one after the period; nothing else.
-        assert [m.body["i"] for m in got] == [0, 9]
-        assert [m.seq for m in got] == [first, first + 1]
-        assert pub.coalesced - coalesced0 == 8
+        # The burst: `burst` messages at once, then the newest one when a token is due; nothing else.
+        assert [m.body["i"] for m in got] == [*range(burst), 9]
+        assert [m.seq for m in got] == list(range(first, first + burst + 1))
+        assert pub.coalesced - coalesced0 == 10 - burst - 1  # the first held one is not "coalesced"
         assert not await sub.poll(400)
     finally:
         runner.cancel()
@@ -207,7 +211,7 @@ async def test_rate_limit_latest_wins(tmp_path: Path) -> None:
             await runner
         sub.close(linger=0)
         pub.close()
-        ctx.term()
+        ctx.destroy(linger=0)
 
 
 @arun
@@ -220,7 +224,7 @@ async def test_publish_without_subscribers_or_after_close_never_blocks() -> None
     pub.close()
     pub.publish("odom", {"x": 1})
     assert pub.dropped >= 1
-    ctx.term()
+    ctx.destroy(linger=0)
 
 
 def test_tap_cli_prints_and_counts(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -251,7 +255,7 @@ def test_tap_cli_prints_and_counts(tmp_path: Path, capsys: pytest.CaptureFixture
         stop.set()
         feeder.join()
         pub_sock.close()
-        ctx.term()
+        ctx.destroy(linger=0)
     lines = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert len(lines) == 3 and all(x["topic"] == "status" and x["state"] == "running" for x in lines)
 
@@ -261,3 +265,33 @@ def test_tap_cli_timeout_and_bad_endpoint(tmp_path: Path) -> None:
     assert tap_run(args) == 1
     args = argparse.Namespace(topics=["odom"], connect="nonsense", count=1, timeout=0.3, base64=False)
     assert tap_run(args) == 2
+
+
+def test_conflating_subscriber_gets_the_newest_whole_message(tmp_path: Path) -> None:
+    """Single frames are what makes ZMQ_CONFLATE usable: a latest-only client gets one complete message."""
+    import time
+
+    ctx = zmq.Context()
+    pub = Publisher(ctx, f"ipc://{tmp_path}/conflate", ScaledClock(1.0))
+    endpoint = pub.bind()
+    sub = ctx.socket(zmq.SUB)
+    sub.setsockopt(zmq.LINGER, 0)
+    sub.setsockopt(zmq.CONFLATE, 1)
+    sub.setsockopt(zmq.SUBSCRIBE, topic_prefix("odom"))
+    sub.connect(endpoint)
+    try:
+        for _ in range(200):  # PUB/SUB joins late: probe until one arrives
+            pub.publish("odom", {"i": -1})
+            if sub.poll(20):
+                break
+        sub.recv()
+        for i in range(200):
+            pub.publish("odom", {"i": i})
+        time.sleep(0.3)
+        msg = decode(sub.recv())
+        assert msg.body["i"] == 199
+        assert not sub.poll(100)
+    finally:
+        sub.close(linger=0)
+        pub.close()
+        ctx.destroy(linger=0)

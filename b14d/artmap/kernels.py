@@ -9,11 +9,26 @@ Conventions shared by every kernel (the Python classes guarantee them; the kerne
   ``labels int32 (cap,)`` class index of each category, ``counts int64 (cap,)`` instance counts.
 - ``choice`` is ``CHOICE_CBD`` (0) or ``CHOICE_WEBER`` (1).
 
-Speed tricks that mattered (see ``benchmarks/bench_artmap.py``): the whole epoch inside one njit call;
-float32 contiguous rows so the ``|A ∧ w_j|`` reduction vectorises (``fastmath`` with re-association only —
-no ``nnan``/``ninf``, which would break the marker values); no sort — the search walks the candidates by
-repeated max-selection in (T descending, index ascending) order, which costs one cheap scan per reset;
-``|w_j|`` cached; arrays grown by doubling inside the kernel.
+Speed (``benchmarks/bench_artmap.py``; 2 shared cores, busy with other jobs, so figures are best-of-N):
+
+- Training, one epoch of 10,000 × 16 features × 20 classes (844 categories, ~2 match-tracking resets per
+  input): plain numba reference (float64, argsort per input, |w_j| recomputed) 0.86–1.5 s; this kernel
+  0.06–0.08 s. What mattered: the whole epoch in one njit call; float32 rows (|A ∧ w_j| is then a short
+  vectorised reduction — only ~0.02 s of the epoch); ``|w_j|`` cached (with fast learning the new value is
+  the ``|A ∧ w_J|`` already computed); no sort — a one-pass partial selection of the TOP_K best candidates,
+  falling back to repeated max-scans from the K-th position for long searches (the walk, not the
+  arithmetic, was most of the time: 0.09 → 0.07 s); arrays grown by doubling inside the kernel.
+  A transposed (feature-major) training layout was measured and gave nothing.
+- Testing, 16 inputs × 8 features through 5 voters × 1,684 categories, distributed test: 0.85 ms (first
+  version: row layout, scatter into class scores) → 0.37 ms. What mattered: all voters in one call; the
+  weights *transposed* ``(2M, n)`` so the box distances accumulate in long vectorised loops over
+  categories, both halves of a feature per pass; ``error_model="numpy"`` (numba's default inserts a
+  ZeroDivisionError check per division, which blocks vectorisation — 2× on the CAM pass); categories
+  pre-sorted by class, so class scores are segment sums instead of a scatter (a store-to-load dependency
+  per category); the usual powers unrolled.
+- ``fastmath`` with re-association only (training: no ``nnan``/``ninf``, which would break the ``inf``
+  start values; testing may add ``nnan`` since its inputs are validated). Results are deterministic for a
+  given machine; another CPU's vector width may change the last bit of a sum, hence of a T tie.
 
 Testing measures the distance to each box directly, ``d_j = Σ max(w_j − A, 0) + α·size_j`` (exactly
 ``M − T_j`` for CBD), so the point-box case ``d_j = 0`` is not lost to float32 cancellation.
@@ -33,6 +48,9 @@ CHOICE_WEBER = 1
 
 # Re-association lets LLVM vectorise the float reductions; results are deterministic for a given machine.
 _FASTMATH = {"reassoc", "contract", "nsz"}
+# Testing kernels see only validated finite inputs and weights and use no NaN markers, so they may also
+# assume no NaNs: that lets the min-reductions vectorise.
+_FASTMATH_TEST = {"reassoc", "contract", "nsz", "nnan"}
 
 F32 = npt.NDArray[np.float32]
 F64 = npt.NDArray[np.float64]
@@ -42,9 +60,11 @@ I64 = npt.NDArray[np.int64]
 _Fn = TypeVar("_Fn", bound=Callable[..., Any])
 
 
-def _jit(fast: bool = True) -> Callable[[_Fn], _Fn]:
+def _jit(fast: bool = True, *, test: bool = False) -> Callable[[_Fn], _Fn]:
     """``numba.njit(cache=True)``, typed for mypy (numba ships no stubs)."""
-    return cast(Callable[[_Fn], _Fn], nb.njit(cache=True, fastmath=_FASTMATH if fast else False))
+    flags: set[str] | bool = (_FASTMATH_TEST if test else _FASTMATH) if fast else False
+    # error_model="numpy": no ZeroDivisionError check per division, which would stop vectorisation
+    return cast(Callable[[_Fn], _Fn], nb.njit(cache=True, fastmath=flags, error_model="numpy"))
 
 
 @_jit()
@@ -94,6 +114,34 @@ def choice_values(  # noqa: PLR0917
             T[k, j] = tb[j]
             match[k, j] = mb[j]
     return T, match
+
+
+TOP_K = 8  # candidates kept by the partial selection of the training search
+
+
+@_jit()
+def _top_k(T: F64, n_cat: int, t_u: float, top_t: F64, top_j: I64) -> int:  # pragma: no cover - compiled
+    """Fill ``top_t/top_j`` with the best ``TOP_K`` nodes with ``T > t_u`` in (T desc, index asc) order.
+
+    Returns how many were found. One pass; the insertion branch is rarely taken once the list is full.
+    """
+    n_top = 0
+    thr = t_u
+    for j in range(n_cat):
+        tj = T[j]
+        if tj > thr:  # strict: a later index never beats an equal T
+            p = n_top if n_top < TOP_K else TOP_K - 1
+            while p > 0 and top_t[p - 1] < tj:
+                top_t[p] = top_t[p - 1]
+                top_j[p] = top_j[p - 1]
+                p -= 1
+            top_t[p] = tj
+            top_j[p] = j
+            if n_top < TOP_K:
+                n_top += 1
+            if n_top == TOP_K:
+                thr = top_t[TOP_K - 1]
+    return n_top
 
 
 @_jit(fast=False)
@@ -146,6 +194,8 @@ def train_epoch(  # noqa: PLR0917
     match = np.empty(max(cap, 16), dtype=np.float32)
     T = np.empty(max(cap, 16), dtype=np.float64)
     t_u = alpha * m if choice == CHOICE_CBD else m / (alpha + 2.0 * m)
+    top_t = np.empty(TOP_K, dtype=np.float64)
+    top_j = np.empty(TOP_K, dtype=np.int64)
     n_mt = 0
     n_skipped = 0
     for k in range(order.shape[0]):
@@ -154,30 +204,43 @@ def train_epoch(  # noqa: PLR0917
         _complement(X[idx], A)
         _choice_one(A, W, wsum, n_cat, alpha, choice, match, T)
         rho_m = rho_bar * m  # vigilance as a bound on |A ∧ w| (avoids a division per node)
-        last_t = np.inf
-        last_j = -1
+        # The K best candidates (T desc, index asc) in one predictable pass; the walk almost always
+        # ends among them, and continues with full scans from the K-th position when it does not.
+        n_top = _top_k(T, n_cat, t_u, top_t, top_j)
         chosen = -1
-        while True:
-            best = -1
-            best_t = t_u
-            for j in range(n_cat):
-                tj = T[j]
-                # strictly after the previous position in (T desc, index asc) order …
-                if tj > last_t or (tj == last_t and j <= last_j):
-                    continue
-                # … beating the uncommitted node (and the best so far; '>' keeps the lowest index) …
-                if tj > best_t and match[j] >= rho_m:  # … and passing vigilance
-                    best_t = tj
-                    best = j
-            if best < 0:
-                break
-            last_t = best_t
-            last_j = best
-            if labels[best] == cls:
-                chosen = best
+        for q in range(n_top):
+            j = top_j[q]
+            if match[j] < rho_m:  # reset: fails vigilance
+                continue
+            if labels[j] == cls:
+                chosen = j
                 break
             n_mt += 1
-            rho_m = match[best] + epsilon * m
+            rho_m = match[j] + epsilon * m
+        if chosen < 0 and n_top == TOP_K:
+            last_t = top_t[TOP_K - 1]
+            last_j = top_j[TOP_K - 1]
+            while True:
+                best = -1
+                best_t = t_u
+                for j in range(n_cat):
+                    tj = T[j]
+                    # strictly after the previous position in (T desc, index asc) order …
+                    if tj > last_t or (tj == last_t and j <= last_j):
+                        continue
+                    # … beating the uncommitted node (and the best so far; '>' keeps the lowest index) …
+                    if tj > best_t and match[j] >= rho_m:  # … and passing vigilance
+                        best_t = tj
+                        best = j
+                if best < 0:
+                    break
+                last_t = best_t
+                last_j = best
+                if labels[best] == cls:
+                    chosen = best
+                    break
+                n_mt += 1
+                rho_m = match[best] + epsilon * m
         if chosen >= 0:
             J = chosen
             if beta >= 1.0:
@@ -226,7 +289,79 @@ def box_sizes(W: F32, n_cat: int) -> F64:
     return out
 
 
-@_jit()
+MAX_POWER = 32.0  # (1 / point_tol)^p must stay far below the float64 limit
+
+
+@_jit(test=True)
+def _winner_class(d: F64, orig: I64, seg: I64, out_row: F64) -> None:  # pragma: no cover - compiled
+    """Winner-take-all: class of the smallest ``d`` (largest T), lowest original index on ties."""
+    n_cat = d.shape[0]
+    # four partial minima let the reduction vectorise
+    m0 = m1 = m2 = m3 = np.inf
+    j = 0
+    while j + 4 <= n_cat:
+        m0 = d[j] if d[j] < m0 else m0
+        m1 = d[j + 1] if d[j + 1] < m1 else m1
+        m2 = d[j + 2] if d[j + 2] < m2 else m2
+        m3 = d[j + 3] if d[j + 3] < m3 else m3
+        j += 4
+    while j < n_cat:
+        m0 = d[j] if d[j] < m0 else m0
+        j += 1
+    dmin = min(m0, m1, m2, m3)
+    best = -1
+    for j in range(n_cat):
+        if d[j] == dmin and (best < 0 or orig[j] < orig[best]):
+            best = j
+    for c in range(seg.shape[0] - 1):
+        out_row[c] = 1.0 if seg[c] <= best < seg[c + 1] else 0.0
+
+
+@_jit(test=True)
+def _cam_class_sums(  # noqa: PLR0917
+    d: F64, weight: F64, seg: I64, d_limit: float, power: float, out_row: F64
+) -> None:
+    """``out_row[c] = Σ_{j in class c, d_j < d_limit} weight_j·(1 / d_j)^p`` (unnormalised).
+
+    ``d_j > point_tol`` and ``p ≤ MAX_POWER`` keep every term finite without rescaling. The usual powers
+    get their own loop with the power unrolled, so each class segment is one vectorised reduction.
+    """
+    for c in range(seg.shape[0] - 1):
+        a = seg[c]
+        b = seg[c + 1]
+        sc = 0.0
+        if power == 1.0:
+            for j in range(a, b):
+                sc += weight[j] / d[j] if d[j] < d_limit else 0.0
+        elif power == 2.0:
+            for j in range(a, b):
+                t = 1.0 / d[j]
+                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+        elif power == 4.0:
+            for j in range(a, b):
+                t = 1.0 / d[j]
+                t = t * t
+                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+        elif power == 8.0:
+            for j in range(a, b):
+                t = 1.0 / d[j]
+                t = t * t
+                t = t * t
+                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+        elif power == 16.0:
+            for j in range(a, b):
+                t = 1.0 / d[j]
+                t = t * t
+                t = t * t
+                t = t * t
+                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+        else:
+            for j in range(a, b):
+                sc += weight[j] * (1.0 / d[j]) ** power if d[j] < d_limit else 0.0
+        out_row[c] = sc
+
+
+@_jit(test=True)
 def predict_scores(  # noqa: PLR0917
     X: F32,
     WT: F32,
@@ -259,8 +394,6 @@ def predict_scores(  # noqa: PLR0917
     n_classes = seg.shape[0] - 1
     e = np.empty(n_cat, dtype=np.float32)
     d = np.empty(n_cat, dtype=np.float64)
-    y = np.empty(n_cat, dtype=np.float64)
-    base = np.empty(n_cat, dtype=np.float64)
     A = np.empty(2 * m, dtype=np.float32)
     zero = np.float32(0.0)
     if choice == CHOICE_CBD:
@@ -269,8 +402,6 @@ def predict_scores(  # noqa: PLR0917
     else:
         t_max = m / (alpha + m)
         d_limit = t_max - m / (alpha + 2.0 * m)
-    ip = int(power)
-    integral = ip == power and 0 < ip <= 64
     for k in range(n):
         for c in range(n_classes):
             out[k, c] = 0.0
@@ -290,58 +421,35 @@ def predict_scores(  # noqa: PLR0917
                 du = row_u[j] - a
                 dc = row_c[j] - ac
                 e[j] += (du if du > zero else zero) + (dc if dc > zero else zero)
-        dmin = np.inf
         if choice == CHOICE_CBD:
             for j in range(n_cat):
-                dj = e[j] + alpha * size[j]
-                d[j] = dj
-                dmin = min(dmin, dj)
+                d[j] = e[j] + alpha * size[j]
         else:
             for j in range(n_cat):
                 wj = m - size[j]
-                dj = t_max - (wj - e[j]) / (alpha + wj)
-                d[j] = dj
-                dmin = min(dmin, dj)
-        if not distributed or dmin >= d_limit:
-            best = -1
-            for j in range(n_cat):
-                if d[j] == dmin and (best < 0 or orig[j] < orig[best]):
-                    best = j
-            for c in range(n_classes):
-                if seg[c] <= best < seg[c + 1]:
-                    out[k, c] = 1.0
+                d[j] = t_max - (wj - e[j]) / (alpha + wj)
+        if not distributed:
+            _winner_class(d, orig, seg, out[k])
             continue
-        if dmin <= point_tol:
-            for j in range(n_cat):
-                y[j] = weight[j] if d[j] <= point_tol else 0.0
+        n_point = 0
+        for j in range(n_cat):
+            n_point += 1 if d[j] <= point_tol else 0
+        if n_point > 0:
+            for c in range(n_classes):
+                sc = 0.0
+                for j in range(seg[c], seg[c + 1]):
+                    sc += weight[j] if d[j] <= point_tol else 0.0
+                out[k, c] = sc
         else:
-            # y_j = (dmin / d_j)^p ≤ 1 (no overflow for any p); integer p by squaring, one vectorised
-            # pass over the categories per step
-            for j in range(n_cat):
-                r = dmin / d[j] if d[j] < d_limit else 0.0
-                base[j] = r
-                y[j] = weight[j] * r if integral else weight[j] * r**power
-            if integral:
-                q = ip >> 1
-                for j in range(n_cat):
-                    base[j] *= base[j]
-                while q > 0:
-                    if q & 1:
-                        for j in range(n_cat):
-                            y[j] *= base[j]
-                    q >>= 1
-                    if q > 0:
-                        for j in range(n_cat):
-                            base[j] *= base[j]
+            _cam_class_sums(d, weight, seg, d_limit, power, out[k])
         total = 0.0
         for c in range(n_classes):
-            sc = 0.0
-            for j in range(seg[c], seg[c + 1]):
-                sc += y[j]
-            out[k, c] = sc
-            total += sc
-        for c in range(n_classes):
-            out[k, c] /= total
+            total += out[k, c]
+        if total > 0.0:
+            for c in range(n_classes):
+                out[k, c] /= total
+        else:  # Λ empty: no category beats the uncommitted node
+            _winner_class(d, orig, seg, out[k])
 
 
 @_jit(fast=False)

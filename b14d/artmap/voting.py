@@ -133,7 +133,7 @@ class VotingARTMAP:
     # ------------------------------------------------------------------ learning
     def fit(self, X: npt.ArrayLike, y: npt.ArrayLike) -> VotingARTMAP:
         """Train ``n_voters`` fresh networks, voter v on ordering v (one epoch each)."""
-        Xc = check_features(X)
+        Xc = check_features(X, allow_empty=False)
         yc = check_labels(y, Xc.shape[0])
         voters = []
         for v in range(int(self.n_voters)):
@@ -149,7 +149,7 @@ class VotingARTMAP:
             self._install([self.make_voter() for _ in range(int(self.n_voters))])
         assert self._voters is not None
         n_features = None if self._voters[0]._n_features is None else self._voters[0].n_features_in_
-        Xc = check_features(X, n_features)
+        Xc = check_features(X, n_features, allow_empty=False)
         yc = check_labels(y, Xc.shape[0])
         for v, net in enumerate(self._voters):
             net.partial_fit(Xc, yc, classes=classes, order=self._order(v, Xc.shape[0]))

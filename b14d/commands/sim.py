@@ -1,7 +1,7 @@
 """``b14d sim --pty``: serve a simulated B14r on a pseudo-terminal (hardware-in-the-loop without hardware).
 
 The first line on stdout is ``pty: /dev/pts/N`` (flushed at once), so a script or test can read the path
-and open it like a serial port: ``b14d run --url pty:///dev/pts/N?speed=X`` (use the same ``--speed``).
+and open it like a serial port: ``b14d run --base pty:///dev/pts/N?speed=X`` (use the same ``--speed``).
 The simulator then runs until SIGTERM or SIGINT and exits 0. ``--world`` takes a built-in name
 (bu-lab, office, corridor) or a world-file path. Fault knobs inject the glitches of a real link; they add
 to ``--faults SPEC`` (``drivers.sim.faults`` grammar, e.g. ``corrupt:0.001,split:8``).
@@ -110,6 +110,7 @@ def run(args: argparse.Namespace) -> int:
             asyncio.run(_serve(server))
     finally:
         server.close()
-        _log.info("stopped at t=%.1f s simulated; firmware %s; pty in %d B, out %d B, dropped %d B",
-                  firmware.time_s, firmware.stats, server.bytes_in, server.bytes_out, server.dropped_bytes)
+        _log.info("stopped at t=%.1f s simulated (%.2f s skipped in stalls); firmware %s; pty in %d B, out %d B, "
+                  "dropped %d B", firmware.time_s, server.slipped_s, firmware.stats, server.bytes_in, server.bytes_out,
+                  server.dropped_bytes)
     return 0

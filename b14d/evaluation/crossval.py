@@ -371,15 +371,21 @@ def evaluate(ds: Dataset, config: EvalConfig | None = None, *, jobs: int = 1,
     else:
         _warm_up(factory, cfg.network_params)
         with ProcessPoolExecutor(max_workers=jobs) as pool:
-            # Largest combinations first: the slowest tasks should not be the last to start.
-            order = sorted(tasks, key=lambda t: -(t.combo.n_sonar + t.combo.n_visual))
+            # Slowest first, so no long task starts last: few inputs make the most categories (2V ~3500
+            # per network on 8,000 samples, 8S+8V ~800), and training time follows the categories.
+            order = sorted(tasks, key=lambda t: t.combo.n_sonar + t.combo.n_visual)
             pending: set[Future[_FoldOutput]] = {pool.submit(_run_fold, t) for t in order}
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    outputs.append(fut.result())
-                if progress:
-                    progress(len(outputs), total)
+            try:
+                while pending:
+                    done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in done:
+                        outputs.append(fut.result())
+                    if progress:
+                        progress(len(outputs), total)
+            except BaseException:
+                # A failed task or Ctrl-C: do not sit through the remaining queue on the way out.
+                pool.shutdown(wait=False, cancel_futures=True)
+                raise
 
     results: dict[Combination, CombinationResult] = {}
     for combo in combos:

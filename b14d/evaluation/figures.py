@@ -6,6 +6,7 @@
   per cell: sample counts (figure 3b) or mean absolute error (figures 4a, 5a, 6a); unsampled cells blank;
 - :func:`plot_error_vs_distance` — absolute error per sample (dots), and per distance bin its mean with
   one-standard-deviation error bars, for several predictors side by side (figures 5b, 6b);
+- :func:`plot_signed_error_by_angle` — figure 4's dot plots of signed error, one panel per impact angle;
 - :func:`plot_categories` — categories per network for every input combination;
 - :func:`plot_pruning` — ζ and the categories left versus the instance-count threshold (section 5.3).
 
@@ -163,6 +164,30 @@ def plot_error_vs_distance(d_m: F64, predictions: Mapping[str, F64], edges_m: F6
     return _save(fig, path)
 
 
+def plot_signed_error_by_angle(d_m: F64, predictions: Mapping[str, F64], ir: npt.NDArray[np.int64],
+                               path: str | Path) -> Path:
+    """Figure 4's small dot plots: predicted minus recorded distance against distance, one panel per impact
+    angle I1…I8 (left to right), one row per predictor; axes [0, 325] × [−200, 300] cm as in the paper."""
+    names = list(predictions)
+    fig = _figure(12, 1.7 * len(names) + 0.6, margins=(0.06, 0.16 if len(names) == 1 else 0.1, 0.99, 0.88))
+    axes = fig.subplots(len(names), N_IMPACT, sharex=True, sharey=True, squeeze=False)
+    for row, name in enumerate(names):
+        err = (predictions[name] - d_m) * 100
+        for k in range(N_IMPACT):
+            ax = axes[row][k]
+            sel = ir == k + 1
+            ax.plot(d_m[sel] * 100, err[sel], ".", ms=1.2, color="black", rasterized=True)
+            ax.axhline(0.0, color="0.5", lw=0.6)
+            ax.set_xlim(0, 325)
+            ax.set_ylim(-200, 300)
+            ax.tick_params(labelsize=6)
+            if row == 0:
+                ax.set_title(f"I{k + 1}", fontsize=8)
+        axes[row][0].set_ylabel(f"{name}\npred − rec (cm)", fontsize=7)
+    fig.suptitle("Signed error by impact angle (x: recorded distance, cm)", fontsize=9)
+    return _save(fig, path)
+
+
 def plot_categories(result: EvalResult, path: str | Path) -> Path:
     """Mean categories per network (bars) and ζ (line) for every combination."""
     combos = sorted(result.results, key=lambda c: (c.n_visual, c.n_sonar))
@@ -229,6 +254,10 @@ def write_figures(result: EvalResult, out_dir: str | Path, edges_m: F64, *,
                                     label="mean |error| (cm)", vmax=shared_vmax, cmap="magma_r"))
     if preds:
         written.append(plot_error_vs_distance(d, preds, edges_m, out / "fig5b_6b_error_vs_distance.png"))
+    if result.baselines:
+        written.append(plot_signed_error_by_angle(
+            d, {"S4": result.baseline_prediction("s4"), "S5": result.baseline_prediction("s5")}, ir,
+            out / "fig4_signed_error_s4_s5.png"))
     if result.results:
         written.append(plot_categories(result, out / "categories.png"))
     if pruning:

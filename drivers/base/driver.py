@@ -28,7 +28,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
-from collections.abc import AsyncIterator, Awaitable
+from collections.abc import AsyncGenerator, Awaitable
 from dataclasses import fields
 
 from drivers.base.config import BaseConfig
@@ -42,6 +42,7 @@ from drivers.types import BumpState, Observation, Odometry, VelocityCommand
 logger = logging.getLogger(__name__)
 
 STATES = ("connecting", "running", "disconnected")
+_STARTUP_ATTEMPTS = 3
 
 
 async def wait_clock(clock: Clock, timeout_s: float, aw: Awaitable[object]) -> bool:
@@ -155,7 +156,7 @@ class BaseDriver:
         battery = p.battery.voltage_v if p.battery is not None else None
         return Observation(stamp_s=now, odom=odom, sonar=p.sonar, ir=p.ir, bump=p.bump, battery_v=battery)
 
-    async def events(self) -> AsyncIterator[BaseEvent]:
+    async def events(self) -> AsyncGenerator[BaseEvent, None]:
         """Every value as it arrives (Odometry, SonarScan, IrScan, BumpState, BatteryReading).
 
         Each iterator has its own queue of ``event_queue_size``; a slow consumer loses the oldest events
@@ -267,11 +268,20 @@ class BaseDriver:
         self._last_rx_s = self._clock.now_s()
         reason: BaseException | None = None
         fatal: HardwareError | None = None
+        me = asyncio.current_task()
+        cancelling_before = me.cancelling() if me is not None else 0
         try:
             async with asyncio.TaskGroup() as tg:
                 tg.create_task(self._rx_loop(transport, self._decoder), name="base.rx")
-                await self._write_frames(transport, self.protocol.startup_frames())
-                if not await wait_clock(self._clock, self.config.handshake_timeout_s, self._handshake.wait()):
+                # A frame of the start-up sequence can be lost on the line, so it is repeated (up to three
+                # times within handshake_timeout_s) until motor reports flow.
+                for _attempt in range(_STARTUP_ATTEMPTS):
+                    await self._write_frames(transport, self.protocol.startup_frames())
+                    wait_s = self.config.handshake_timeout_s / _STARTUP_ATTEMPTS
+                    if await wait_clock(self._clock, wait_s, self._handshake.wait()):
+                        break
+                    logger.info("%s: no motor reports yet; repeating the start-up sequence", self.url)
+                else:
                     raise HardwareError(
                         f"{self.url}: no motor reports within {self.config.handshake_timeout_s} s of the start-up "
                         "sequence (is the base powered and on this port?)"
@@ -289,6 +299,11 @@ class BaseDriver:
             if first:
                 fatal = error
             reason = error
+        # Python 3.11's TaskGroup leaves the cancel request it used to abort its body counted on this task
+        # after a child failed; undo it, or the next ``cancelling()``-aware await (a transport's aclose)
+        # would take this handled link loss for a cancellation of the driver.
+        while me is not None and me.cancelling() > cancelling_before:
+            me.uncancel()
         if fatal is not None:
             raise fatal  # outside ``except*``, so it is not wrapped in an ExceptionGroup
         self._counters["link_losses"] += 1
@@ -314,7 +329,6 @@ class BaseDriver:
         cfg = self.config
         clock = self._clock
         next_status_s = clock.now_s()
-        next_send_s = clock.now_s()
         while True:
             now = clock.now_s()
             if now - self._last_rx_s > cfg.link_silence_s:
@@ -330,7 +344,9 @@ class BaseDriver:
             if now >= next_status_s:
                 await self._write_frames(transport, [self.protocol.status_request()])
                 next_status_s = now + cfg.status_period_s
-            next_send_s = max(next_send_s + cfg.command_period_s, clock.now_s())
+            # The next resend is one period after this one started, whether this one was periodic or kicked
+            # early by a new command or a bump: the gap between sends never exceeds the period.
+            next_send_s = now + cfg.command_period_s
             if not self._kick.is_set():
                 await wait_clock(clock, next_send_s - clock.now_s(), self._kick.wait())
 
@@ -377,10 +393,10 @@ class BaseDriver:
             logger.info("%s: zero velocity not sent within %.1f s", self.url, self.config.shutdown_timeout_s)
 
     async def _shutdown(self, transport: Transport) -> None:
-        """Zero velocity and the shutdown sequence, under ``shutdown_timeout_s``; failures are logged."""
-        if self.state != "running":
-            await self._attempt_zero(transport)
-            return
+        """Zero velocity and the shutdown sequence, under ``shutdown_timeout_s``; failures are logged.
+
+        Sent whatever the state: a start-up sequence may have been (partly) sent before the first reports.
+        """
         self._sent = VelocityCommand.zero()
         try:
             frames = self.protocol.shutdown_frames()

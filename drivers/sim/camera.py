@@ -1,7 +1,9 @@
 """The simulated camera: real gray-scale images ray-cast from the world and the robot's true pose.
 
-URL: ``sim://[WORLD]?width=320&height=240&height_m=0.75&tilt_deg=35&hfov_deg=60&noise=2.0&seed=0``
-(``WORLD`` is a built-in world name, used only when the runtime does not pass the world itself).
+URL: ``sim://[WORLD]?width=320&height=240&height_m=0.75&tilt_deg=35&hfov_deg=60&noise=2.0&seed=0`` (also
+``mount_x_m``, ``pan_deg``, ``wall_height_m``; defaults as in :class:`SimCameraParams`). ``WORLD`` is a built-in
+world name or a world file, used only when the runtime does not pass the world itself; the robot's true pose
+always comes from the simulator (``pose_fn``). Smaller images render proportionally faster (160x120: ~4x).
 
 Model: a pinhole camera ``height_m`` above the floor, pitched down by ``tilt_deg``, ``hfov_deg`` wide, square
 pixels, principal point at the image centre (the same geometry :mod:`drivers.vsonar` inverts), mounted
@@ -62,6 +64,7 @@ class SimCameraParams:
     noise: float = 2.0  # sensor noise standard deviation, gray levels
     optics_blur: bool = True
     seed: int = 0
+    cull: bool = True  # skip primitives no ray can reach (a pure speed-up; False renders by brute force)
 
     def __post_init__(self) -> None:
         if self.width_px < 8 or self.height_px < 8:
@@ -108,16 +111,64 @@ def _texture_at(tex: F32, u: float, v: float) -> float:
     return float(top * (1.0 - au) + bot * au)
 
 
+@njit(cache=True)
+def _column_candidates(  # noqa: PLR0917 - numba helper
+        segs: F64, cam_x: float, cam_y: float, yaw: float, col_lo: F64, col_hi: F64,
+        width: int) -> npt.NDArray[np.int64]:
+    """Per image column, the segments its rays can meet: ``out[j, 0]`` = count, ``out[j, 1:1 + count]`` = indices.
+
+    ``col_lo[j] .. col_hi[j]`` is the azimuth band (robot frame, radians, within (-pi/2, pi/2)) swept by column
+    j's rays; a segment is a candidate when the arc it subtends from the camera overlaps that band. An empty
+    ``col_lo`` disables the test (every segment is a candidate for every one of the ``width`` columns).
+    """
+    n_seg = segs.shape[0]
+    out = np.zeros((width, n_seg + 1), dtype=np.int64)
+    two_pi = 2.0 * math.pi
+    lo = np.empty(n_seg)
+    span = np.empty(n_seg)
+    for k in range(n_seg):
+        ax = segs[k, 0] - cam_x
+        ay = segs[k, 1] - cam_y
+        bx = segs[k, 2] - cam_x
+        by = segs[k, 3] - cam_y
+        cross = ax * by - ay * bx
+        dot = ax * bx + ay * by
+        a0 = math.atan2(ay, ax) - yaw
+        sweep = math.atan2(cross, dot)  # signed angle from a to b, in (-pi, pi]
+        if abs(cross) <= 1e-12 * (math.hypot(ax, ay) * math.hypot(bx, by) + 1e-300) and dot <= 0.0:
+            lo[k] = 0.0  # the camera is on the segment: it may be seen in any direction
+            span[k] = two_pi
+            continue
+        start = a0 if sweep >= 0.0 else a0 + sweep
+        lo[k] = start - two_pi * math.floor((start + math.pi) / two_pi)  # wrap to [-pi, pi)
+        span[k] = abs(sweep)
+    pad = 1e-6
+    for j in range(width):
+        count = 0
+        for k in range(n_seg):
+            keep = True
+            if col_lo.shape[0] > 0 and span[k] < two_pi:
+                # overlap of [lo, lo + span] with [c0, c1] on the circle
+                c0 = col_lo[j] - pad
+                c1 = col_hi[j] + pad
+                d = (c0 - lo[k]) % two_pi  # where the band starts, measured from the arc's start
+                keep = d <= span[k] or d >= two_pi - (c1 - c0)
+            if keep:
+                count += 1
+                out[j, count] = k
+        out[j, 0] = count
+    return out
+
+
 @njit(cache=True, fastmath=True)
 def _render_kernel(  # noqa: PLR0917 - numba kernels take plain positional arrays
         rays: F64, cam_x: float, cam_y: float, cam_h: float, yaw: float,
         segs: F64, seg_gray: F64, cyls: F64, cyl_gray: F64, marks: F64, mark_gray: float,
         floor_gray: float, tex: F32, tex_scale: float, tex_amp: float, wall_h: float,
-        sky_gray: float, vignette: F32, out: F32) -> None:
+        sky_gray: float, vignette: F32, col_lo: F64, col_hi: F64, out: F32) -> None:
     c = math.cos(yaw)
     s = math.sin(yaw)
     height, width = out.shape
-    n_seg = segs.shape[0]
     n_cyl = cyls.shape[0]
     n_mark = marks.shape[0]
     # per-frame segment terms relative to the camera
@@ -126,6 +177,8 @@ def _render_kernel(  # noqa: PLR0917 - numba kernels take plain positional array
     sex = segs[:, 2] - segs[:, 0]
     sey = segs[:, 3] - segs[:, 1]
     cwe = swx * sey - swy * sex
+    cand = _column_candidates(segs, cam_x, cam_y, yaw, col_lo, col_hi, width)
+    n_cand = cand[:, 0]
     for i in range(height):
         for j in range(width):
             rx = rays[i, j, 0]
@@ -147,8 +200,9 @@ def _render_kernel(  # noqa: PLR0917 - numba kernels take plain positional array
                 t_lo = np.inf
             else:
                 t_lo = 1e-9
-            n_s = n_seg if t_lo < best else 0
-            for k in range(n_s):
+            n_s = n_cand[j] if t_lo < best else 0
+            for m in range(1, n_s + 1):
+                k = cand[j, m]
                 # ray P + t d meets segment A + u e where t = (w x e) / (d x e), u = (w x d) / (d x e), w = A - P;
                 # compare numerators against den-scaled bounds, dividing only on a hit
                 den = dx * sey[k] - dy * sex[k]
@@ -278,12 +332,21 @@ class SimRenderer:
         # farther than the farthest floor point in view. Taller surfaces (or rays above the horizon) disable it.
         dz = self._rays[..., 2]
         horiz = np.hypot(self._rays[..., 0], self._rays[..., 1])
-        if p.wall_height_m < p.geometry.height_m and bool(np.all(dz < 0)):
+        if p.cull and p.wall_height_m < p.geometry.height_m and bool(np.all(dz < 0)):
             self._reach_m = float(np.max(p.geometry.height_m * horiz / -dz)) + 0.01
         else:
             self._reach_m = math.inf
+        # Azimuth band of each image column's rays (robot frame), for per-column segment culling; only when every
+        # ray points forward, so no band wraps around.
+        if p.cull and float(self._rays[..., 0].min()) > 0:
+            az = np.arctan2(self._rays[..., 1], self._rays[..., 0])
+            self._col_lo = np.ascontiguousarray(az.min(axis=0), dtype=np.float64)
+            self._col_hi = np.ascontiguousarray(az.max(axis=0), dtype=np.float64)
+        else:
+            self._col_lo = np.zeros(0, dtype=np.float64)
+            self._col_hi = np.zeros(0, dtype=np.float64)
         # When every ray points forward (robot frame), a segment wholly behind the camera cannot be hit.
-        self._fwd_min = -0.01 if float(self._rays[..., 0].min()) > 0 else -math.inf
+        self._fwd_min = -0.01 if p.cull and float(self._rays[..., 0].min()) > 0 else -math.inf
 
     def _cull(self, cam_x: float, cam_y: float, theta_rad: float) -> tuple[F64, F64, F64, F64, F64]:
         """Drop what no ray can hit: beyond the farthest visible floor point, or wholly behind the camera."""
@@ -320,7 +383,7 @@ class SimRenderer:
         _render_kernel(self._rays, cam_x, cam_y, p.geometry.height_m, theta_rad, segs, seg_gray,
                        cyls, cyl_gray, marks, p.mark_gray, p.floor_gray, self._tex,
                        1.0 / p.texture_cell_m, p.floor_texture, p.wall_height_m, p.sky_gray, self._vignette,
-                       self._buf)
+                       self._col_lo, self._col_hi, self._buf)
         img = self._buf
         if p.optics_blur:
             img = np.asarray(cv2.GaussianBlur(img, (3, 3), 0.6), dtype=np.float32)

@@ -283,20 +283,6 @@ class Firmware:
         if t >= self._next_ir_us:
             self._ir_reports(t)
 
-    def next_event_s(self) -> float:
-        """Simulated time of the next *scheduled* output (motor report, sonar set or IR report; inf if none).
-
-        Replies and DIO events are not scheduled: they follow input (see :attr:`input_pending`) and the
-        robot's bumpers. A driver loop may run the steps up to this time in one go.
-        """
-        t = min(self._next_report_us, self._next_sonar_us, self._next_ir_us)
-        return math.inf if t >= _NEVER_US else t / 1e6
-
-    @property
-    def input_pending(self) -> bool:
-        """Whether host bytes wait in the input buffer (they are handled over the next steps)."""
-        return bool(self._rx)
-
     def take_output(self) -> bytes:
         """All bytes emitted since the last call (possibly empty)."""
         out = bytes(self._out)

@@ -255,3 +255,64 @@ def contact_angles(
             out[k] = math.atan2(vy, vx)
             k += 1
     return out[:k]
+
+
+@njit(cache=True)
+def _ray_circle(  # noqa: PLR0917 - numba kernel: flat positional arguments
+    px: float, py: float, dx: float, dy: float, cx: float, cy: float, r: float
+) -> float:  # pragma: no cover - compiled
+    """Distance along the unit ray to the circle (0 if starting inside, inf if missed)."""
+    vx = cx - px
+    vy = cy - py
+    b = vx * dx + vy * dy
+    c = vx * vx + vy * vy - r * r
+    disc = b * b - c
+    if disc < 0.0:
+        return math.inf
+    t = b - math.sqrt(disc)
+    if t < 0.0:
+        return 0.0 if c < 0.0 else math.inf  # inside: already touching; behind: never
+    return t
+
+
+@njit(cache=True)
+def sweep_disk(  # noqa: PLR0917 - numba kernel: flat positional arguments
+    px: float,
+    py: float,
+    dx: float,
+    dy: float,
+    radius: float,
+    segs: npt.NDArray[np.float64],
+    cyls: npt.NDArray[np.float64],
+) -> float:  # pragma: no cover - compiled
+    """How far a disk of ``radius`` centred at ``(px, py)`` can move along the unit vector ``(dx, dy)``
+    before touching a segment or cylinder (exact: the centre's ray against each obstacle grown by the
+    radius -- capsules around segments, larger circles for cylinders). ``inf`` if never; 0 if touching."""
+    best = math.inf
+    for i in range(segs.shape[0]):
+        x0 = segs[i, 0]
+        y0 = segs[i, 1]
+        x1 = segs[i, 2]
+        y1 = segs[i, 3]
+        best = min(best, _ray_circle(px, py, dx, dy, x0, y0, radius))
+        best = min(best, _ray_circle(px, py, dx, dy, x1, y1, radius))
+        ex = x1 - x0
+        ey = y1 - y0
+        L = math.sqrt(ex * ex + ey * ey)
+        if L == 0.0:
+            continue
+        nx = -ey / L * radius
+        ny = ex / L * radius
+        den = dx * ey - dy * ex
+        if den == 0.0:
+            continue
+        for s in (-1.0, 1.0):
+            wx = x0 + s * nx - px
+            wy = y0 + s * ny - py
+            t = (wx * ey - wy * ex) / den
+            u = (wx * dy - wy * dx) / den
+            if t >= 0.0 and 0.0 <= u <= 1.0 and t < best:
+                best = t
+    for j in range(cyls.shape[0]):
+        best = min(best, _ray_circle(px, py, dx, dy, cyls[j, 0], cyls[j, 1], cyls[j, 2] + radius))
+    return best

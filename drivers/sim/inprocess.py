@@ -9,32 +9,35 @@ URL grammar::
                    means lock-step and needs the lock-step clock (drivers.sim.lockstep)
       seed=S       one seed for the robot's noise, the firmware's counters and the faults (default 0)
       faults=SPEC  drivers.sim.faults grammar, e.g. faults=corrupt:0.001,split:8,link:5-6
-      dt=S         simulation step, seconds (default 0.005)
-      latency=S    the longest the simulation runs between hand-overs of output to the reader (default
-                   0.02 s simulated; about a USB-serial adapter's 16 ms latency timer)
+      dt=S         simulation step, seconds (default 0.01)
+      latency=S    how often the simulation hands its output to the reader (default 0.02 s simulated;
+                   about a USB-serial adapter's 16 ms latency timer)
       link=MODE    what a fault-injected link drop looks like: "error" (default: read/write raise
                    LinkLostError and open raises PortOpenError until the link returns, like an unplugged
                    USB adapter) or "silent" (a pulled cable: no bytes either way)
 
 Design. The transport owns a :class:`~drivers.sim.firmware.Firmware` around a
 :class:`~drivers.sim.robot.SimRobot` (``.robot`` gives ground truth, ``.firmware`` the emulation) and,
-while open, one task named ``sim.firmware`` that keeps simulated time up with the clock's time: it wakes, runs as
-many fixed ``dt`` firmware steps as are due, hands the output bytes to the reader, and sleeps on the clock
-until the next scheduled report (a motor report, a sonar set, an IR report) or ``latency`` at the latest.
-Everything inside a batch happens at its exact simulated time (``write`` first catches the simulation up
-to the clock, so commands arrive when they were sent); only the hand-over of unscheduled output (replies,
-bump events) waits for the next wake, at most ``latency``. Waking per report rather than per step keeps
-the event-loop overhead small. With a :class:`~drivers.clock.ScaledClock` this is a real-time factor
-(at high speed one wake-up runs many steps: the OS timer resolution batches them); with the lock-step
-clock the same loop runs as fast as the host keeps up (the virtual-time loop jumps to the next step
-only when every task waits). ``write`` hands bytes straight to the firmware's input buffer (so flooding
-loses commands as on the real base); ``read`` returns what the firmware emitted, in the chunks the
-``split`` fault chooses.
+while open, one task named ``sim.firmware`` that keeps simulated time up with the clock's time: it wakes
+every ``latency`` seconds, runs as many fixed ``dt`` firmware steps as are due, hands the output bytes to
+the reader, and sleeps on the clock again. Everything inside a batch happens at its exact simulated time
+(``write`` first catches the simulation up to the clock, so commands arrive when they were sent, and the
+firmware's timestamps are exact); only the hand-over waits, 0..``latency``, like behind the latency timer
+of a USB-serial adapter. Waking per batch rather than per step keeps the event-loop overhead small
+(lock-step ran 2-3x faster in the benchmark than when it woke for every 5 ms step). With a
+:class:`~drivers.clock.ScaledClock` this is a real-time factor; with the lock-step clock
+(:mod:`drivers.sim.lockstep`) the same loop runs as fast as the host keeps up (the virtual-time loop
+jumps to the next wake only when every task waits). ``write`` hands bytes straight to the firmware's
+input buffer (so flooding loses commands as on the real base); ``read`` returns what the firmware
+emitted, in the chunks the ``split`` fault chooses.
 
 Closing stops the task; the robot and firmware persist, and the next ``open`` first catches simulated
 time up with the clock (at most ``max_catchup_s``), as a real base keeps running while its host
-reconnects. Bytes the host does not read are kept up to ``rx_limit_bytes`` (then new ones are lost, like
-a serial driver's buffer overrun).
+reconnects. While open, if the process stalls (a loaded machine) and simulated time falls more than
+``max_lag_s`` (0.25 s) behind the clock, the excess is skipped rather than simulated blind: the world
+pauses instead of running the robot past commands the host could not send meanwhile (``slipped_s``
+counts it; never happens in lock-step). Bytes the host does not read are kept up to ``rx_limit_bytes``
+(then new ones are lost, like a serial driver's buffer overrun).
 """
 
 from __future__ import annotations
@@ -55,7 +58,9 @@ from drivers.sim.world import load_world
 _log = logging.getLogger(__name__)
 
 DEFAULT_WORLD = "bu-lab"
-DEFAULT_DT_S = 0.005
+# 10 ms: reports (100 ms), sonar sets (30 ms) and IR (100 ms) still land exactly on the step grid, and the
+# lock-step simulation with a full asyncio host stays above 100x real time (5 ms: about 85x, per CPU second).
+DEFAULT_DT_S = 0.01
 DEFAULT_LATENCY_S = 0.02
 _KNOWN_KEYS = ("speed", "seed", "faults", "dt", "latency", "link")
 
@@ -89,6 +94,7 @@ class SimTransport:
         robot_params: SimParams | None = None,
         firmware_config: FirmwareConfig | None = None,
         max_catchup_s: float = 10.0,
+        max_lag_s: float = 0.25,
         rx_limit_bytes: int = 1 << 16,
     ) -> None:
         self.url = url
@@ -127,6 +133,8 @@ class SimTransport:
         self.firmware = Firmware(self.robot, faults=faults, seed=seed, config=firmware_config)
         self._clock = clock
         self._max_catchup_s = max_catchup_s
+        self._max_lag_s = max_lag_s
+        self.slipped_s = 0.0  # simulated time skipped because the process stalled (see _steps_until)
         self._rx_limit = rx_limit_bytes
         self._chunks: deque[bytes] = deque()
         self._buffered = 0
@@ -224,14 +232,26 @@ class SimTransport:
         if gap > self._max_catchup_s:
             _log.warning("%s: closed for %.1f simulated s; catching up only %.1f s", self.url, gap, self._max_catchup_s)
             self._zero_s += gap - self._max_catchup_s
-        self._steps_until(now)
-        self.firmware.take_output()  # nobody was listening
+        fw = self.firmware
+        target = now - self._zero_s + 1e-9
+        while fw.time_s + self.dt_s <= target:
+            fw.advance(self.dt_s)
+        fw.take_output()  # nobody was listening
 
     def _steps_until(self, clock_now_s: float) -> None:
         assert self._zero_s is not None
         fw = self.firmware
         dt = self.dt_s
-        target = clock_now_s - self._zero_s + 1e-9
+        target = clock_now_s - self._zero_s
+        excess = target - fw.time_s - self._max_lag_s
+        if excess > 0:
+            # The process stalled (a loaded machine): simulating the whole gap blind would run the robot
+            # past commands the host could not send meanwhile (and trip the failsafe). Let the simulated
+            # world pause for the excess instead.
+            self._zero_s += excess
+            self.slipped_s += excess
+            target -= excess
+        target += 1e-9  # float slack, so a step that ends exactly "now" runs
         while fw.time_s + dt <= target:
             fw.advance(dt)
 
@@ -248,11 +268,10 @@ class SimTransport:
             if self._link_errors and not fw.link_up():
                 self._lost = True
                 self._wakeup.set()
-            # Wake for the next scheduled report, or after `latency_s` at the latest (replies and bump
-            # events are emitted at the right simulated time inside the batch, and handed over then).
-            now_s = fw.time_s
-            wake_s = min(fw.next_event_s(), now_s + self.latency_s)
-            await clock.sleep_until(self._zero_s + max(wake_s, now_s + dt))
+            # Hand over every `latency_s`: everything inside a batch happens at its exact simulated time,
+            # only the delivery waits (as behind a USB-serial adapter's latency timer). Waking per batch
+            # rather than per step keeps the event-loop overhead small.
+            await clock.sleep_until(self._zero_s + fw.time_s + max(self.latency_s, dt))
 
     def _deliver(self, chunks: list[bytes]) -> None:
         for chunk in chunks:

@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from drivers.errors import ConfigError
 from drivers.sim.geometry2d import cast_ray
 
 
@@ -37,7 +38,7 @@ class IrModel:
 
     def __post_init__(self) -> None:
         if self.range_m <= 0.0:
-            raise ValueError(f"IR range_m must be > 0, got {self.range_m}")
+            raise ConfigError(f"IR range_m must be > 0, got {self.range_m}")
 
 
 @njit(cache=True)

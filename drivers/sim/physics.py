@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
+from drivers.errors import ConfigError
 from drivers.sim.geometry2d import PackedWorld, clearance, contact_angles
 
 # bumper sector centres, degrees CCW from the heading; index = (panel, bit)
@@ -50,6 +51,14 @@ class DriveParams:
     drift_rad_per_m: float = 0.03  # true heading turns right by this much per metre (2.25 m -> ~7 cm aside)
     contact_eps_m: float = 0.003
 
+    def __post_init__(self) -> None:
+        positive = ("body_radius_m", "max_trans_accel_mps2", "max_rot_accel_radps2", "max_trans_speed_mps",
+                    "max_rot_speed_radps")
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ConfigError(f"drive {name} must be a positive number, got {value!r}")
+
 
 @dataclass(frozen=True, slots=True)
 class BatteryParams:
@@ -64,6 +73,14 @@ class BatteryParams:
     a_per_radps: float = 1.5
     a_per_mps2: float = 3.0
     initial_soc: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not self.full_v > self.empty_v > 0.0:
+            raise ConfigError(f"battery needs full_v > empty_v > 0, got {self.full_v}, {self.empty_v}")
+        if self.capacity_ah <= 0.0:
+            raise ConfigError(f"battery capacity_ah must be > 0, got {self.capacity_ah}")
+        if not 0.0 <= self.initial_soc <= 1.0:
+            raise ConfigError(f"battery initial_soc must be in [0, 1], got {self.initial_soc}")
 
 
 def bumper_bits(contact_angles_rad: npt.NDArray[np.float64], half_arc_deg: float = 10.0) -> tuple[int, int]:

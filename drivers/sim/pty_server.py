@@ -4,10 +4,16 @@
 8N1 (as a real B14r link; the baud setting is cosmetic on a pty), and exposes the slave's path
 (``/dev/pts/N``) in :attr:`PtyServer.path`. :meth:`PtyServer.serve` runs until cancelled: it reads host
 bytes from the master side into ``firmware.receive`` (the loop's reader callback, no polling) and runs the
-simulation on ``clock`` exactly like the in-process transport: wake, run the due fixed ``dt`` steps,
-write the output, sleep until the next step. With a :class:`~drivers.clock.ScaledClock` the simulation
-runs ``speed`` times faster than real time; the host must then use the same speed
-(``pty:///dev/pts/N?speed=X``) so both sides agree on how long 100 ms is.
+simulation on ``clock`` like the in-process transport: every ``latency_s`` (simulated, default 10 ms)
+it wakes, runs the due fixed ``dt`` steps and writes their output.
+Host bytes first catch the simulation up to the clock, so they arrive at the right simulated time (if
+the server was late and reads several frames at once, they are spread over the time it was late rather
+than delivered as a burst the firmware would take for flooding); only the hand-over of output waits for
+the next wake. If this process stalls and simulated time falls more than
+``max_lag_s`` behind the clock, the excess is skipped (:attr:`PtyServer.slipped_s`): the world pauses
+rather than simulating the gap without the commands still queued in the pty. With a
+:class:`~drivers.clock.ScaledClock` the simulation runs ``speed`` times faster than real time; the host
+must then use the same speed (``pty:///dev/pts/N?speed=X``) so both sides agree on how long 100 ms is.
 
 The server keeps its own descriptor of the slave open, so the pty survives a host that closes and
 reopens it (without that, the master would read EIO once the last slave descriptor closes). While no
@@ -34,24 +40,33 @@ from drivers.sim.firmware import Firmware
 _log = logging.getLogger(__name__)
 
 _READ_CHUNK = 4096
+_START = b"\x1b\x02"  # rFLEX start marker
 
 
 class PtyServer:
     """A :class:`Firmware` on a pseudo-terminal (see the module docstring). Use as an async context manager
     or call :meth:`open` / :meth:`close` yourself; :meth:`serve` runs the simulation until cancelled."""
 
-    def __init__(self, firmware: Firmware, clock: Clock, *, dt_s: float = 0.005) -> None:
+    def __init__(
+        self, firmware: Firmware, clock: Clock, *, dt_s: float = 0.005, latency_s: float = 0.01, max_lag_s: float = 0.25
+    ) -> None:
         if not 1e-4 <= dt_s <= 0.1:
             raise ValueError(f"dt_s must be within 0.0001..0.1 s, got {dt_s}")
+        if not 0 <= latency_s <= 1.0:
+            raise ValueError(f"latency_s must be within 0..1 s, got {latency_s}")
         self.firmware = firmware
         self.clock = clock
         self.dt_s = dt_s
+        self.latency_s = latency_s
+        self.max_lag_s = max_lag_s
+        self.slipped_s = 0.0  # simulated time skipped because this process stalled
         self.path = ""
         self.dropped_bytes = 0
         self.bytes_in = 0
         self.bytes_out = 0
         self._master = -1
         self._slave = -1
+        self._zero_s = 0.0  # the clock time at which simulated time was 0
 
     def open(self) -> str:
         """Create the pty pair; returns the path hosts open. PortOpenError if the OS refuses."""
@@ -97,6 +112,7 @@ class PtyServer:
             self.open()
         loop = asyncio.get_running_loop()
         master = self._master
+        self._zero_s = self.clock.now_s() - self.firmware.time_s
         loop.add_reader(master, self._on_readable)
         try:
             await self._simulate()
@@ -111,22 +127,61 @@ class PtyServer:
         except OSError as exc:  # EIO: no slave descriptor open (cannot happen while we hold one)
             _log.debug("pty read failed: %s", exc)
             return
-        if data:
-            self.bytes_in += len(data)
-            self.firmware.receive(data)
+        if not data:
+            return
+        self.bytes_in += len(data)
+        fw = self.firmware
+        start_s = fw.time_s
+        end_s = self._due_s()
+        frames = data.split(_START)
+        if end_s - start_s <= self.latency_s + 2 * self.dt_s or len(frames) <= 2:
+            # The usual case: we were idle and read the bytes as they came. Catch the simulation up to
+            # "now" first, so they arrive at the right simulated time.
+            self._run_until(end_s)
+            fw.receive(data)
+            return
+        # We were late (this process was not scheduled) and read several frames at once: the host wrote
+        # them somewhere in [start, end]. Spread them over that span instead of delivering a burst the
+        # firmware's small input buffer would take for flooding.
+        pieces = [frames[0]] if frames[0] else []
+        pieces += [_START + f for f in frames[1:]]
+        for k, piece in enumerate(pieces):
+            self._run_until(start_s + (end_s - start_s) * k / len(pieces))
+            fw.receive(piece)
+        self._run_until(end_s)
 
-    async def _simulate(self) -> None:
-        clock = self.clock
+    def _due_s(self) -> float:
+        """The simulated time the clock says it is now; skips the excess over ``max_lag_s`` after a stall."""
+        target = self.clock.now_s() - self._zero_s
+        excess = target - self.firmware.time_s - self.max_lag_s
+        if excess > 0:
+            # This process stalled (a loaded machine): the host's commands of that gap are still in the pty
+            # buffer, so simulating the gap blind would trip the failsafe. Pause the world instead.
+            self._zero_s += excess
+            self.slipped_s += excess
+            target -= excess
+        return target + 1e-9  # float slack, so a step that ends exactly "now" runs
+
+    def _run_until(self, t_s: float) -> None:
+        """Run the fixed steps up to simulated time ``t_s`` and write their output."""
         fw = self.firmware
         dt = self.dt_s
-        zero_s = clock.now_s() - fw.time_s
+        while fw.time_s + dt <= t_s:
+            fw.advance(dt)
+        for chunk in fw.take_chunks():
+            self._write(chunk)
+
+    async def _simulate(self) -> None:
+        fw = self.firmware
+        dt = self.dt_s
         while True:
-            target = clock.now_s() - zero_s + 1e-9
-            while fw.time_s + dt <= target:
-                fw.advance(dt)
-            for chunk in fw.take_chunks():
-                self._write(chunk)
-            await clock.sleep_until(zero_s + fw.time_s + dt)
+            # Bytes may have come in while this process was not scheduled, and this timer may run before
+            # the reader callback: take them first, so they are spread over the late span too.
+            self._on_readable()
+            self._run_until(self._due_s())
+            # Write every `latency_s`: output is emitted at its exact simulated time inside a batch, only
+            # the hand-over waits (as behind a USB-serial adapter's latency timer).
+            await self.clock.sleep_until(self._zero_s + fw.time_s + max(self.latency_s, dt))
 
     def _write(self, chunk: bytes) -> None:
         try:

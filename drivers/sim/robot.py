@@ -12,15 +12,15 @@ Ground truth (for tests and evaluation): :meth:`SimRobot.true_pose`, :meth:`SimR
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
 
+from drivers.errors import ConfigError
 from drivers.geometry import B14_RING_RADIUS_M, N_IR, N_SONARS, ring_bearings_rad
 from drivers.sim import sonar as sonar_mod
-from drivers.sim.geometry2d import PackedWorld, cast_ray, cast_rays, pack_world
+from drivers.sim.geometry2d import PackedWorld, cast_ray, cast_rays, pack_world, sweep_disk
 from drivers.sim.ir import IrModel, ir_readings
 from drivers.sim.physics import BatteryParams, Drive, DriveParams, RandomBlock
 from drivers.sim.sonar import SonarModel
@@ -39,7 +39,7 @@ class SimParams:
 
     def __post_init__(self) -> None:
         if not 0.05 <= self.ring_radius_m <= 1.0:
-            raise ValueError(f"ring_radius_m must be within 0.05..1.0 m, got {self.ring_radius_m}")
+            raise ConfigError(f"ring_radius_m must be within 0.05..1.0 m, got {self.ring_radius_m}")
 
 
 class SimRobot:
@@ -138,25 +138,6 @@ class SimRobot:
         )
         return None if r < 0.0 else float(r)
 
-    def fire_sonars(self, ring_indices: Sequence[int]) -> list[float | None]:
-        """Fire several sonars at this instant in one kernel call (cheaper than one :meth:`fire_sonar` each;
-        same model, different random draws than the equivalent single calls)."""
-        rings = np.asarray(ring_indices, dtype=np.int64)
-        if rings.size == 0:
-            return []
-        if rings.min() < 0 or rings.max() >= N_SONARS:
-            raise ValueError(f"ring indices must be 0..{N_SONARS - 1}, got {list(ring_indices)}")
-        d = self._drive
-        a = d.theta_rad + self._bearings[rings]
-        r = self.params.ring_radius_m
-        pk = self._packed
-        u = self._rng.uniforms(self._n_uniforms * rings.size).reshape(rings.size, self._n_uniforms)
-        out = sonar_mod.fire_many(
-            d.x_m + r * np.cos(a), d.y_m + r * np.sin(a), a, pk.segs, pk.seg_mat, pk.cyls, pk.cyl_mat,
-            self._sonar_p, u, self._rng.normals(rings.size),
-        )
-        return [None if v < 0.0 else float(v) for v in out]
-
     def fire_sonar_detail(self, ring_index: int) -> tuple[float | None, float]:
         """Like :meth:`fire_sonar` but also returns the echo strength (0 when nothing was heard)."""
         sx, sy, a = self.sonar_pose(ring_index)
@@ -221,19 +202,10 @@ class SimRobot:
     def true_free_travel(self) -> float:
         """How far the body can translate straight ahead before touching anything, metres (inf if never).
 
-        Approximated with 15 rays parallel to the heading across the body's width: each ray at lateral
-        offset ``o`` meets the disk's leading edge ``sqrt(r^2 - o^2)`` ahead of the centre (exact for flat
-        walls, within ~1 cm for a wall corner or a thin cylinder between two rays).
+        Exact swept-disk distance (paper 000 section 5.1: "the actual distance remaining before the robot
+        would have physically encountered the wall"); shorter than :meth:`true_distance_ahead` when a
+        slanted wall or a corner meets the body's flank first.
         """
         d = self._drive
-        c, s = math.cos(d.theta_rad), math.sin(d.theta_rad)
-        r = self._body_r
-        best = math.inf
-        for o in np.linspace(-r, r, 15):
-            lead = math.sqrt(max(0.0, r * r - o * o))
-            ox = d.x_m - o * s
-            oy = d.y_m + o * c
-            t, _, _, sid = cast_ray(ox, oy, c, s, self._packed.segs, self._packed.cyls, -r, math.inf)
-            if sid >= 0:
-                best = min(best, float(t) - lead)
-        return max(0.0, best)
+        return float(sweep_disk(d.x_m, d.y_m, math.cos(d.theta_rad), math.sin(d.theta_rad), self._body_r,
+                                self._packed.segs, self._packed.cyls))

@@ -1,21 +1,27 @@
 """Simulated ultrasonic range finders with the failure modes of paper 000 (sections 2, 3.4, 3.5, 4.3).
 
 One firing of one sonar (:func:`fire`) samples the beam cone with ``n_rays`` rays and, for each ray,
-forms up to two echo candidates; the sonar reports the *first* candidate that rises above the detection
+forms up to three echo candidates; the sonar reports the *first* candidate that rises above the detection
 threshold (a Polaroid-style receiver stops at the first echo), then range noise, the minimum range and
 crosstalk are applied.
 
 * **Direct echo** from the first surface hit at incidence ``a`` (0 = head-on), strength
-  ``beam(d) * (exp(-a^2 / 2 s_spec^2) + diffuse * cos a) * exp(-atten * path)``. ``beam(d)`` is a gaussian
-  lobe over the ray's offset ``d`` from the axis. Smooth walls have ``diffuse`` ~0: beyond a critical
-  incidence (~12-15 deg, set by ``specular_sigma_rad`` and the threshold) the echo misses the transducer.
+  ``beam(d)^2 * ((1 - diffuse) exp(-(2a)^2 / 2 s_spec^2) + diffuse * cos a) * exp(-atten * 2 r)``.
+  ``beam(d)`` is a gaussian lobe (``beam_sigma_rad``) over the ray's offset ``d`` from the axis, squared
+  for emission and reception; ``2a`` is the angle between the mirror direction and the way back.
+  Smooth walls have ``diffuse`` ~0: a ray meets them near-normal only while the wall normal lies inside
+  the cone, so beyond a critical incidence (~15-20 deg: the +-12.5 deg cone plus the mirror lobe) the
+  direct echo misses the transducer.
   Styrofoam is mostly diffuse (Lambertian ``cos a``), so it returns at most angles (section 3.4).
 * **Two-bounce echoes**: the specularly reflected part of the ray travels on to a second surface.
   (a) What that surface sends straight back retraces the path, is mirrored again by the first surface
-  and heard at range ``d1 + d2`` -- a large overestimate. (b) What it sends directly toward the
-  transducer (specular lobe around its mirror direction, or diffuse), arriving inside the receiving lobe,
-  is heard at ``(d1 + d2 + d3) / 2`` -- an overestimate, except in a concave corner, where the two
-  bounces send the ray straight back (corner reflector: a strong, nearly true return).
+  and heard at range ``d1 + d2`` -- a large overestimate (``bounce_loss`` applies twice).
+  (b) What it sends directly toward the transducer (specular lobe around its mirror direction, or
+  diffuse), arriving inside the receiving lobe, is heard at ``(d1 + d2 + d3) / 2`` -- an overestimate,
+  except in a concave corner, where the two bounces send the ray straight back (corner reflector: a
+  strong, nearly true return). The way back must be clear of obstacles. Bounced paths are never
+  shorter than the direct one, so a ray whose direct echo is heard skips them (exact, and the common
+  case).
 * **Detection** is stochastic near the threshold: probability ramps linearly from 0 at
   ``threshold_lo`` to 1 at ``threshold_hi``.
 * **Minimum range**: an echo earlier than ``min_range_m`` arrives while the transducer still rings; the
@@ -65,6 +71,7 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from drivers.errors import ConfigError
 from drivers.sim.geometry2d import cast_ray, surface_material
 
 # layout of the parameter vector handed to the kernel
@@ -96,11 +103,11 @@ class SonarModel:
 
     def __post_init__(self) -> None:
         if self.n_rays < 1:
-            raise ValueError(f"n_rays must be >= 1, got {self.n_rays}")
+            raise ConfigError(f"n_rays must be >= 1, got {self.n_rays}")
         if not 0.0 <= self.crosstalk_p <= 1.0:
-            raise ValueError(f"crosstalk_p must be in [0, 1], got {self.crosstalk_p}")
+            raise ConfigError(f"crosstalk_p must be in [0, 1], got {self.crosstalk_p}")
         if not self.threshold_hi > self.threshold_lo >= 0.0:
-            raise ValueError("need threshold_hi > threshold_lo >= 0")
+            raise ConfigError("need threshold_hi > threshold_lo >= 0")
 
     def as_array(self) -> npt.NDArray[np.float64]:
         """The parameter vector the kernel reads (order fixed by the ``_P_*`` indices)."""
@@ -186,14 +193,16 @@ def fire(  # noqa: PLR0917 - numba kernel: flat positional arguments
         if s1 < 0:
             continue
         t1 = max(t1, 1e-3)
+        if t1 >= best_r:
+            continue  # every echo of this ray (direct or bounced) would come later than one already heard
         m1 = surface_material(s1, seg_mat, cyl_mat)
         c1 = -(nx * dx + ny * dy)  # cos incidence; also cos(mirror vs. back-to-sender) = cos(2 inc)
         cos_mirror_back = 2.0 * c1 * c1 - 1.0
         s_direct = beam * beam * _return_strength(m1, cos_mirror_back, c1, p) * math.exp(-p[_P_ATTEN] * 2.0 * t1)
-        r_direct = t1
-        if r_direct < best_r and uniforms[2 * i] < _detect_p(s_direct, p[_P_THR_LO], p[_P_THR_HI]):
-            best_r = r_direct
+        if uniforms[2 * i] < _detect_p(s_direct, p[_P_THR_LO], p[_P_THR_HI]):
+            best_r = t1
             best_s = s_direct
+            continue  # bounced echoes travel at least as far (triangle inequality): this one is first
         # the mirrored part continues to a second surface
         diffuse1 = p[_P_DIFF_STYRO] if m1 == 1 else p[_P_DIFF_SMOOTH]
         hx = sx + t1 * dx
@@ -268,25 +277,3 @@ def fire(  # noqa: PLR0917 - numba kernel: flat positional arguments
         return -1.0, 0.0
     return r, best_s
 
-
-@njit(cache=True)
-def fire_many(  # noqa: PLR0917 - numba kernel: flat positional arguments
-    sx: npt.NDArray[np.float64],
-    sy: npt.NDArray[np.float64],
-    axis: npt.NDArray[np.float64],
-    segs: npt.NDArray[np.float64],
-    seg_mat: npt.NDArray[np.int8],
-    cyls: npt.NDArray[np.float64],
-    cyl_mat: npt.NDArray[np.int8],
-    p: npt.NDArray[np.float64],
-    uniforms: npt.NDArray[np.float64],
-    normals: npt.NDArray[np.float64],
-) -> npt.NDArray[np.float64]:  # pragma: no cover - compiled
-    """:func:`fire` for several transducers in one call; ``uniforms`` is (n, 2 * n_rays + 2), ``normals``
-    (n,). Returns the ranges (-1.0 = no echo)."""
-    n = sx.shape[0]
-    out = np.empty(n)
-    for k in range(n):
-        r, _ = fire(sx[k], sy[k], axis[k], segs, seg_mat, cyls, cyl_mat, p, uniforms[k], normals[k])
-        out[k] = r
-    return out

@@ -1,0 +1,309 @@
+"""Live mapping benchmarks: sonar-frame-to-grid latency, and raw-vs-fused map quality on the simulator.
+
+Run: ``.venv/bin/python -m benchmarks maplive`` (about 3 minutes on two cores).
+
+* **latency** (target p99 <= 20 ms at speed 1): the daemon on ``sim://bu-lab?speed=1`` with the live
+  :class:`b14d.mapper.Mapper`, the robot turning on the spot. t0 = when the transport's ``read()`` returned the
+  bytes holding a sonar frame (the last read before the driver stamped the scan), t1 = when the ``grid``
+  message built from that scan was handed to the PUB socket. Measured with the grid published after every
+  integration (``grid_hz`` 0), from raw sonar and through a trained model's virtual sensors; and the same
+  with the default 2 Hz rate limit (there the wait for the rate's next slot dominates, by design).
+* **quality**: a collection run at 20x in ``bu-lab`` (random wander, online learning of the five voters),
+  then raw and fused grids painted from the *same* scans (the fused one through the final model), each
+  scored with :func:`mapping.map_quality` against the world's walls: once with the drift-corrected odometry
+  the daemon had, and once with the simulator's true poses (which isolates the sensors from odometry error).
+  Also each sensor's range error against the true distance along its axis.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import bisect
+import dataclasses
+import math
+import statistics
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from b14d.artmap import VotingARTMAP
+from b14d.fusion import VIRTUAL_BEARINGS_RAD, FusionParams, OnlineFusion, VirtualSensors
+from b14d.mapper import MapPainter, Mapper, MapperParams, Scan, paint_scans
+from drivers.geometry import B14_RING_RADIUS_M, ring_bearings_rad
+from drivers.types import Odometry, SonarScan
+from mapping import map_quality
+
+QUALITY_SIM_S = 1800.0
+QUALITY_SPEED = 20.0
+LATENCY_WALL_S = 25.0
+
+
+# ----------------------------------------------------------------------------------------------- helpers
+
+
+def _daemon(tmp: Path, url: str, initial: str = "idle", **kwargs: Any) -> Any:
+    from b14d.config import parse_config
+    from b14d.runtime import Daemon
+
+    cfg = parse_config({"base": {"url": url}, "zmq": {"pub": f"ipc://{tmp}/pub", "rpc": f"ipc://{tmp}/rpc"},
+                        "behavior": {"initial": initial}})
+    return Daemon(cfg, **kwargs)
+
+
+class _TimedTransport:
+    """The simulator's transport, noting the wall time each ``read()`` returns (everything else delegated)."""
+
+    def __init__(self, inner: Any) -> None:
+        self._inner = inner
+        self.reads: list[float] = []
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._inner, name)
+
+    async def read(self) -> bytes:
+        data: bytes = await self._inner.read()
+        self.reads.append(time.monotonic())
+        return data
+
+
+def _pct(values: list[float], q: float) -> float:
+    s = sorted(values)
+    return s[min(len(s) - 1, round(q / 100 * (len(s) - 1)))]
+
+
+def cast_ranges(segs: npt.NDArray[np.float64], pose: tuple[float, float, float], bearings: npt.ArrayLike,
+                ring_m: float = B14_RING_RADIUS_M, max_m: float = 6.0) -> npt.NDArray[np.float64]:
+    """True range along each bearing from the ring to the nearest wall (``max_m`` if none)."""
+    x, y, th = pose
+    out = []
+    ax, ay = segs[:, 0], segs[:, 1]
+    ex, ey = segs[:, 2] - ax, segs[:, 3] - ay
+    for b in np.asarray(bearings, dtype=np.float64):
+        a = th + b
+        dx, dy = math.cos(a), math.sin(a)
+        ox, oy = x + ring_m * dx, y + ring_m * dy
+        den = dx * ey - dy * ex
+        with np.errstate(divide="ignore", invalid="ignore"):
+            t = ((ax - ox) * ey - (ay - oy) * ex) / den
+            u = ((ax - ox) * dy - (ay - oy) * dx) / den
+        ok = (np.abs(den) > 1e-12) & (t > 0) & (u >= 0) & (u <= 1)
+        out.append(min(max_m, float(t[ok].min())) if ok.any() else max_m)
+    return np.array(out)
+
+
+# ----------------------------------------------------------------------------------------------- latency
+
+
+async def _latency_run(tmp: Path, sensors: VirtualSensors | None, grid_hz: float) -> list[float]:
+    from drivers.transport import clock_for_url, open_transport
+
+    url = "sim://bu-lab?speed=1&seed=4"
+    clock = clock_for_url(url)
+    transport = _TimedTransport(open_transport(url, clock=clock))
+    reads = transport.reads  # wall time of every read() return
+    daemon = _daemon(tmp, url, clock=clock, transport=transport)
+    scan_t0: dict[float, float] = {}
+
+    def observe(value: object) -> None:
+        if isinstance(value, SonarScan):
+            # The driver stamped the scan with the clock when it decoded the frame: the read before that.
+            wall = time.monotonic() - (clock.now_s() - value.stamp_s) / clock.speed
+            i = bisect.bisect_right(reads, wall + 1e-4) - 1
+            scan_t0[value.stamp_s] = reads[i] if i >= 0 else wall
+
+    daemon.add_observer(observe)
+    latencies: list[float] = []
+    mapper_box: list[Mapper] = []
+
+    def publish(topic: str, payload: Any, stamp_s: float | None = None) -> None:
+        daemon.publish(topic, payload, stamp_s)
+        if topic == "grid" and mapper_box and mapper_box[0].history:
+            n = int(payload["integrations"])
+            scan = mapper_box[0].history[n - 1] if n - 1 < len(mapper_box[0].history) else None
+            if scan is not None and scan.stamp_s in scan_t0:
+                latencies.append(time.monotonic() - scan_t0[scan.stamp_s])
+
+    mapper = Mapper(clock, publish, MapperParams(grid_hz=grid_hz, min_travel_m=0.02, min_turn_rad=0.05),
+                    sensors=sensors)
+    mapper_box.append(mapper)
+    mapper.attach(daemon)
+
+    async def drive() -> None:
+        await daemon.ready.wait()
+        daemon.switch_behavior("teleop")
+        t_end = time.monotonic() + LATENCY_WALL_S
+        while time.monotonic() < t_end:
+            daemon.teleop.command(_cmd(0.0, 0.6), 1.0)
+            await asyncio.sleep(0.2)
+        daemon.request_stop()
+
+    daemon.add_task("drive", drive)
+    await daemon.run()
+    return latencies[3:]  # the first ones include numba start-up
+
+
+def _cmd(v: float, w: float) -> Any:
+    from drivers.types import VelocityCommand
+
+    return VelocityCommand(v, w)
+
+
+def bench_latency(model: VotingARTMAP | None) -> None:
+    print("latency: sonar frame read from the link -> updated grid published (sim://bu-lab?speed=1)")
+    with tempfile.TemporaryDirectory() as tmp:
+        cases: list[tuple[str, VirtualSensors | None, float]] = [("raw sonar, every integration", None, 0.0)]
+        if model is not None:
+            cases.append(("virtual sensors, every integration", VirtualSensors(model, OnlineFusion().bins), 0.0))
+        cases.append(("raw sonar, grid at the default 2 Hz", None, 2.0))
+        for name, sensors, hz in cases:
+            lat = asyncio.run(_latency_run(Path(tmp), sensors, hz))
+            if not lat:
+                print(f"  {name:<40} no samples")
+                continue
+            ms = [v * 1e3 for v in lat]
+            print(f"  {name:<40} n {len(ms):4d}  p50 {statistics.median(ms):6.2f} ms  p99 {_pct(ms, 99):6.2f} ms"
+                  f"  max {max(ms):6.2f} ms")
+
+
+# ----------------------------------------------------------------------------------------------- quality
+
+
+@dataclass
+class Collected:
+    scans: list[Scan]
+    true_poses: list[tuple[float, float, float]]
+    params: MapperParams
+    model: VotingARTMAP
+    samples: int
+    world_segments: npt.NDArray[np.float64]
+    start: tuple[float, float, float]
+    notes: list[str] = field(default_factory=list)
+
+
+async def _collect(tmp: Path, sim_s: float) -> Collected:
+    from b14d.collection import install
+    from b14d.commands.demo import DEFAULT_DRIFT_RADPM, grid_geometry, truth_in_odom_frame
+    from behaviors.wander_collect import WanderCollectParams
+    from drivers.sim.world import load_world
+
+    daemon = _daemon(tmp, f"sim://bu-lab?speed={QUALITY_SPEED:g}&seed=7", initial="wander_collect")
+    sink, wander = install(daemon, None, WanderCollectParams(seed=7))
+    segs_odom, _ = truth_in_odom_frame("bu-lab")
+    params = MapperParams(drift_radpm=DEFAULT_DRIFT_RADPM, **grid_geometry(segs_odom, 0.05))
+    fusion = OnlineFusion(FusionParams(min_samples=10**9))  # learn, but keep the live map on raw sonar
+    mapper = Mapper(daemon.clock, daemon.publish, params, fusion=fusion)
+    truth_t: list[float] = []
+    truth_p: list[tuple[float, float, float]] = []
+
+    def observe(value: object) -> None:
+        if isinstance(value, Odometry) and daemon.transport is not None:
+            truth_t.append(value.stamp_s)
+            truth_p.append(daemon.transport.robot.true_pose())
+
+    daemon.add_observer(observe)  # before the mapper: the truth of a scan's pose is known when it is decided
+    mapper.attach(daemon)
+
+    async def stop_later() -> None:
+        await daemon.ready.wait()
+        await daemon.clock.sleep(sim_s)
+        daemon.request_stop()
+
+    daemon.add_task("stop", stop_later)
+    await daemon.run()
+    world = load_world("bu-lab")
+    poses = []
+    for s in mapper.history:
+        i = max(0, bisect.bisect_right(truth_t, s.stamp_s) - 1)
+        poses.append(truth_p[i])
+    segs, _ = world.segment_array()
+    start = (world.start[0], world.start[1], math.radians(world.start[2]))
+    notes = [f"collector: {sink.samples} samples in {sink.runs} runs, discards {dict(wander.discards)}"]
+    return Collected(list(mapper.history), poses, params, fusion.model, fusion.samples_learnt, segs, start, notes)
+
+
+def _grid_params_world(c: Collected) -> MapperParams:
+    from b14d.commands.demo import grid_geometry
+
+    return dataclasses.replace(c.params, drift_radpm=0.0, **grid_geometry(c.world_segments, c.params.resolution_m))
+
+
+def _with_poses(scans: list[Scan], poses: list[tuple[float, float, float]]) -> list[Scan]:
+    return [dataclasses.replace(s, pose=p) for s, p in zip(scans, poses, strict=True)]
+
+
+def _quality_rows(painter: MapPainter, segs: npt.NDArray[np.float64], tol: int) -> list[tuple[str, Any]]:
+    rows = [("raw", map_quality(painter.raw, segs, tolerance_cells=tol))]
+    if painter.fused is not None:
+        rows.append(("fused", map_quality(painter.fused, segs, tolerance_cells=tol)))
+    return rows
+
+
+def bench_quality(c: Collected) -> None:
+    from b14d.commands.demo import truth_in_odom_frame
+
+    segs_odom, _ = truth_in_odom_frame("bu-lab")
+    print(f"quality: {len(c.scans)} scans, model learnt from {c.samples} samples "
+          f"({c.model.n_categories_} categories over 5 voters); {'; '.join(c.notes)}")
+    # Per-sensor range errors against the truth along each axis (true poses), where the truth is within 3 m.
+    sub = list(range(0, len(c.scans), max(1, len(c.scans) // 600)))
+    truth_raw = np.array([cast_ranges(c.world_segments, c.true_poses[i], ring_bearings_rad()) for i in sub])
+    truth_virt = np.array([cast_ranges(c.world_segments, c.true_poses[i], VIRTUAL_BEARINGS_RAD) for i in sub])
+    raw = np.array([c.scans[i].ranges_m for i in sub])
+    print("  range error vs truth (truth < 3 m):      mean |e|  median |e|  share > 0.3 m  median signed")
+    for label, pred, truth in [("raw sonar", raw, truth_raw)] + [
+        (f"virtual ({comb})", np.array([VirtualSensors(_combined(c.model, comb), OnlineFusion().bins)
+                                        .predict(c.scans[i].ranges_m) for i in sub]), truth_virt)
+        for comb in ("median", "mean")
+    ]:
+        m = truth < 3.0
+        e = (pred - truth)[m]
+        print(f"    {label:<34} {np.mean(np.abs(e)):8.3f}  {np.median(np.abs(e)):10.3f}  "
+              f"{np.mean(np.abs(e) > 0.3):13.3f}  {np.median(e):+13.3f}")
+    world_params = _grid_params_world(c)
+    true_scans = _with_poses(c.scans, c.true_poses)
+    print("  map quality (cell accuracy over classified cells / wall coverage; tolerance in cells of 5 cm):")
+    print(f"    {'poses':<10} {'combine':<8} {'prune':>5} {'tol':>3}   {'raw acc':>7} {'raw cov':>7}   "
+          f"{'fused acc':>9} {'fused cov':>9}   fused better on both?")
+    for poses, scans, params, segs in (("odometry", c.scans, c.params, segs_odom),
+                                       ("true", true_scans, world_params, c.world_segments)):
+        for comb, prune in (("median", 0), ("mean", 0), ("median", 2)):
+            model = _combined(c.model, comb)
+            if prune:
+                model = _pruned(model, prune)
+            painter = paint_scans(scans, params, sensors=VirtualSensors(model, OnlineFusion().bins))
+            for tol in (1, 2):
+                (_, qr), (_, qf) = _quality_rows(painter, segs, tol)
+                better = qf.cell_accuracy > qr.cell_accuracy and qf.wall_coverage > qr.wall_coverage
+                print(f"    {poses:<10} {comb:<8} {prune:>5} {tol:>3}   {qr.cell_accuracy:7.3f} "
+                      f"{qr.wall_coverage:7.3f}   {qf.cell_accuracy:9.3f} {qf.wall_coverage:9.3f}   "
+                      f"{'yes' if better else 'NO'}")
+
+
+def _combined(model: VotingARTMAP, combine: str) -> VotingARTMAP:
+    import copy
+
+    other = copy.deepcopy(model)
+    other.set_params(combine=combine)
+    return other
+
+
+def _pruned(model: VotingARTMAP, min_count: int) -> VotingARTMAP:
+    import copy
+
+    other = copy.deepcopy(model)
+    other.prune(min_count)
+    return other
+
+
+def main() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.monotonic()
+        collected = asyncio.run(_collect(Path(tmp), QUALITY_SIM_S))
+        print(f"(collection run: {QUALITY_SIM_S:.0f} simulated s in {time.monotonic() - t0:.0f} s wall)")
+    bench_quality(collected)
+    bench_latency(collected.model)

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import importlib.util
 import logging
 import sys
 from collections.abc import Sequence
@@ -18,7 +17,9 @@ from b14d import __version__
 COMMANDS: tuple[str, ...] = ("run", "sim", "tap", "collect", "eval", "map", "vsonar", "demo")
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser; ``only`` registers just that subcommand (so ``b14d run`` does not import the
+    simulator's numba kernels or OpenCV just to build ``b14d sim``'s and ``b14d vsonar``'s parsers)."""
     parser = argparse.ArgumentParser(
         prog="b14d", description="Runtime daemon and tools for RWI B14-class mobile robots."
     )
@@ -26,11 +27,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
     parser.add_argument("-q", "--quiet", action="store_true", help="only warnings and errors")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in COMMANDS:
-        module_name = f"b14d.commands.{name}"
-        if importlib.util.find_spec(module_name) is None:
-            continue  # command not built yet
-        importlib.import_module(module_name).register(sub)
+    for name in COMMANDS if only is None else (only,):
+        importlib.import_module(f"b14d.commands.{name}").register(sub)
     return parser
 
 
@@ -40,9 +38,19 @@ def _setup_logging(verbose: int, quiet: bool) -> None:
                         stream=sys.stderr)
 
 
+def _chosen_command(argv: Sequence[str]) -> str | None:
+    """The subcommand named in ``argv`` (the first argument that is not a global option), if known."""
+    for arg in argv:
+        if arg.startswith("-"):
+            continue
+        return arg if arg in COMMANDS else None
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    args_list = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser(_chosen_command(args_list))
+    args = parser.parse_args(args_list)
     _setup_logging(args.verbose, args.quiet)
     status: int = args.func(args)
     return status

@@ -253,23 +253,40 @@ class BehaviorSection:
 
 @dataclass(frozen=True)
 class RecordSection:
-    """``[record]``: session recording (filled in by the recording issue)."""
+    """``[record]``: session recording into MCAP and the live Foxglove WebSocket (``b14d.session``)."""
 
     path: str = setting("", "MCAP file to record into; '' = no recording")
+    foxglove_port: int = setting(0, "serve the live stream to the Foxglove app on this WebSocket port; 0 = off",
+                                 ge=0, le=65535)
+    foxglove_host: str = setting("127.0.0.1", "address the Foxglove WebSocket binds (loopback by default)")
 
 
 @dataclass(frozen=True)
 class MappingSection:
-    """``[mapping]``: live occupancy grid (filled in by the mapping issue)."""
+    """``[mapping]``: the live occupancy grid in the odometry frame (``b14d.mapper``; topic ``grid``)."""
 
-    enabled: bool = setting(False, "build and stream an occupancy grid")
+    enabled: bool = setting(False, "build and stream an occupancy grid (topic grid, commands grid and save_map)")
+    width_m: float = setting(8.0, "grid extent along x", gt=0)
+    height_m: float = setting(8.0, "grid extent along y", gt=0)
+    resolution_m: float = setting(0.05, "cell size", gt=0)
+    centred: bool = setting(True, "centre the grid on the first odometry pose (false: use origin_m)")
+    origin_m: tuple[float, float] = setting((0.0, 0.0), "lower-left corner [x, y] in the odometry frame")
+    min_travel_m: float = setting(0.05, "a scan is integrated after this much travel ...", gt=0)
+    min_turn_rad: float = setting(0.0873, "... or this much turning ...", gt=0)
+    period_s: float = setting(1.0, "... or this long since the last integration (fresh readings only)", gt=0)
+    grid_hz: float = setting(2.0, "grid topic rate (latest wins); 0 = after every integration", ge=0)
+    drift_radpm: float = setting(0.0, "constant-curvature odometry correction, rad per metre (0 = off)")
 
 
 @dataclass(frozen=True)
 class FusionSection:
-    """``[fusion]``: ARTMAP virtual sensors (filled in by the fusion issue)."""
+    """``[fusion]``: the 16 ARTMAP virtual sensors the map is painted from (``b14d.fusion``; topic ``range``)."""
 
-    model: str = setting("", "trained model file; '' = raw sonar only")
+    model: str = setting("", "trained VotingARTMAP .npz file; '' = raw sonar (unless online)")
+    online: bool = setting(False, "learn online from the collector's labelled runs (sample stream)")
+    min_samples: int = setting(300, "online: samples learnt before mapping switches to the virtual sensors", ge=1)
+    combine: str = setting("median", "how the voters are combined", choices=("mean", "median", "scores"))
+    prune_min_count: int = setting(0, "drop categories with fewer instances than this (0 = keep all)", ge=0)
 
 
 @dataclass(frozen=True)

@@ -76,6 +76,8 @@ RING_BEARINGS_RAD = ring_bearings_rad()
 # The two sonars at the centre of virtual sensor m's window (S4, S5 of the rotated S1..S8).
 _CENTRE_SONARS = WINDOWS[:, 3:5]
 
+PNG_PATH_SCANS = 300  # the path drawn in save_map's PNG: the most recent integrations only
+
 Publish = Callable[[str, Mapping[str, Any], float | None], None]
 
 
@@ -295,7 +297,8 @@ class Mapper:
     Build, :meth:`attach` to a ``b14d.runtime.Daemon`` before its ``run()``; or drive it by hand with
     :meth:`observe`, :meth:`on_event` and :meth:`run` (tests). ``sensors``: a trained model's virtual sensors
     (used from the start); ``fusion``: online learning (used once ``ready``). ``record``: called with
-    ``(topic, payload, stamp_s)`` for every ``range``/``grid`` message published (the session recorder).
+    ``(topic, payload, stamp_s)`` for what is recorded but not published: ``map_params`` (the grid geometry and
+    integration rule, once, so a replay rebuilds exactly; the session recorder).
     """
 
     def __init__(
@@ -441,7 +444,7 @@ class Mapper:
             raise RuntimeError("no grid yet: nothing has been integrated")
         path = path.expanduser()
         snapshot = grid.copy()
-        xy = [s.pose[:2] for s in self.history]
+        xy = [s.pose[:2] for s in self.history[-PNG_PATH_SCANS:]]
         last = self.history[-1].pose if self.history else None
         yaml_path, pgm_path = save_map(snapshot, path)
         png_path = write_png(yaml_path.with_suffix(".png"), snapshot, path_xy=np.asarray(xy).reshape(-1, 2),
@@ -508,8 +511,6 @@ class Mapper:
 
     def _emit(self, topic: str, payload: Mapping[str, Any], stamp_s: float | None) -> None:
         self._publish(topic, payload, stamp_s)
-        if self._record is not None:
-            self._record(topic, payload, stamp_s if stamp_s is not None else self.clock.now_s())
 
     async def _grid_loop(self) -> None:
         """Publish the newest snapshot at most ``grid_hz`` times per clock second (latest wins)."""
@@ -660,3 +661,50 @@ def paint_scans(scans: Iterable[Scan], params: MapperParams, *, sensors: Virtual
     if painter is None:
         raise ReplayError("no scans to paint")
     return painter
+
+
+# ---------------------------------------------------------------------------------------------- daemon wiring
+
+
+def params_from_config(cfg: Any) -> MapperParams:
+    """:class:`MapperParams` from a ``b14d.config.Config`` (``[mapping]``, the sonar maximum from ``[base]``)."""
+    m = cfg.mapping
+    return MapperParams(
+        width_m=m.width_m, height_m=m.height_m, resolution_m=m.resolution_m,
+        origin_m=None if m.centred else (float(m.origin_m[0]), float(m.origin_m[1])),
+        max_range_m=cfg.base.sonar_max_range_m, min_travel_m=m.min_travel_m, min_turn_rad=m.min_turn_rad,
+        period_s=m.period_s, grid_hz=m.grid_hz, drift_radpm=m.drift_radpm,
+    )
+
+
+def install_mapper(daemon: Any, cfg: Any, *, record: Publish | None = None) -> Mapper | None:
+    """Build the mapper the configuration asks for and attach it to ``daemon`` (``None``: mapping is off).
+
+    Mapping runs when ``[mapping] enabled``, a ``[fusion] model`` is given or ``[fusion] online`` is set.
+    Raises ``b14d.config.ConfigError`` naming ``fusion.model`` for a model file that cannot be loaded and
+    ``mapping`` for inconsistent geometry.
+    """
+    from b14d.artmap.errors import ArtmapError
+    from b14d.config import ConfigError
+    from b14d.fusion import FusionParams
+
+    f = cfg.fusion
+    if not (cfg.mapping.enabled or f.model or f.online):
+        return None
+    try:
+        params = params_from_config(cfg)
+    except ValueError as exc:
+        raise ConfigError([("mapping", str(exc))]) from exc
+    sensors = None
+    fusion = None
+    if f.model:
+        try:
+            sensors = VirtualSensors.from_file(f.model, combine=f.combine, prune_min_count=f.prune_min_count)
+        except (ArtmapError, OSError) as exc:
+            raise ConfigError([("fusion.model", str(exc))]) from exc
+    elif f.online:
+        fusion = OnlineFusion(FusionParams(min_samples=f.min_samples, combine=f.combine,
+                                           prune_min_count=f.prune_min_count))
+    mapper = Mapper(daemon.clock, daemon.publish, params, sensors=sensors, fusion=fusion, record=record)
+    mapper.attach(daemon)
+    return mapper

@@ -71,6 +71,7 @@ log = logging.getLogger(__name__)
 Event = object
 EventSink = Callable[[Event], None]
 Observer = Callable[[object], None]
+PublishObserver = Callable[[str, Mapping[str, Any], float], None]
 
 
 @runtime_checkable
@@ -183,6 +184,7 @@ class Daemon:
         self._extra_tasks: list[tuple[str, Callable[[], Awaitable[None]]]] = []
         self._observers: list[Observer] = []
         self._event_sinks: list[EventSink] = []
+        self._publish_observers: list[PublishObserver] = []
         self._stop = asyncio.Event()
         self.ready = asyncio.Event()  # set after the base handshake (READY=1)
         self.running = asyncio.Event()  # set once sockets are bound and tasks started
@@ -222,10 +224,19 @@ class Daemon:
         """Call ``sink(event)`` for every event a behaviour returns (e.g. labelled samples)."""
         self._event_sinks.append(sink)
 
+    def add_publish_observer(self, observer: PublishObserver) -> None:
+        """Call ``observer(topic, payload, stamp_s)`` for every message handed to :meth:`publish`, before the
+        PUB socket's rate limits (the session recorder). In the loop thread; it must return quickly."""
+        self._publish_observers.append(observer)
+
     # ------------------------------------------------------------------ services for components
 
     def publish(self, topic: str, payload: Mapping[str, Any], stamp_s: float | None = None) -> None:
         """Publish on the telemetry socket (no-op before :meth:`run` binds it)."""
+        if self._publish_observers:
+            stamp = self.clock.now_s() if stamp_s is None else stamp_s
+            for observer in self._publish_observers:
+                observer(topic, payload, stamp)
         if self.publisher is not None:
             self.publisher.publish(topic, payload, stamp_s)
 

@@ -7,8 +7,9 @@ msgpack plus Foxglove viewer channels, and can serve them live over Foxglove's W
   the PUB socket's rate limits, in arrival order, so ``b14d map FILE.mcap`` replays exactly the stream the
   live mapper integrated. Recorded ``sonar`` maps add ``stamps_s`` (per-reading times, nil = never read), the
   key the mapper's "fresh readings only" rule needs;
-* messages handed to :meth:`record` by other components (the mapper's ``range``, ``grid``, ``map_params``;
-  ``status`` and ``sample`` from the daemon).
+* every other message the daemon publishes (``status``, ``sample``, the mapper's ``range`` and ``grid``), seen
+  by a publish observer before the PUB rate limits, and what components hand to :meth:`record` directly
+  (the mapper's ``map_params``, which is not published).
 
 Each recorded map is a wire map (``v``, ``seq`` per topic, ``stamp_s`` + payload). Log times are the stamps,
 nudged to be strictly increasing so that reading in log-time order gives back the arrival order exactly.
@@ -27,10 +28,12 @@ from b14d.mapper import sonar_record_payload
 from b14d.wire import SCHEMA_VERSION, bump_payload, ir_payload, odom_payload, vsonar_payload
 from drivers.types import BumpState, IrScan, Odometry, SonarScan, VisualSonar
 
-__all__ = ["RECORDED_TOPICS", "SessionRecorder"]
+__all__ = ["DRIVER_TOPICS", "RECORDED_TOPICS", "SessionRecorder"]
 
 log = logging.getLogger(__name__)
 
+# Recorded from the driver values themselves (every one, with per-reading sonar stamps), not from the PUB path.
+DRIVER_TOPICS = frozenset({"odom", "sonar", "ir", "bump", "vsonar"})
 RECORDED_TOPICS: tuple[str, ...] = (
     "odom", "sonar", "ir", "bump", "vsonar", "range", "grid", "status", "sample", "map_params",
 )
@@ -59,8 +62,15 @@ class SessionRecorder:
         return self._recorder.foxglove_port if self._recorder is not None else None
 
     def attach(self, daemon: Any) -> None:
-        """Record the daemon's driver values (an observer). Call :meth:`close` after its ``run()``."""
+        """Record the daemon's driver values (an observer) and everything else it publishes (a publish
+        observer: ``status``, ``sample``, ``range``, ``grid``, ...). Call :meth:`close` after its ``run()``."""
         daemon.add_observer(self.observe)
+        daemon.add_publish_observer(self.on_publish)
+
+    def on_publish(self, topic: str, payload: Mapping[str, Any], stamp_s: float) -> None:
+        """Publish observer: messages other than the driver values (those come from :meth:`observe`)."""
+        if topic not in DRIVER_TOPICS:
+            self.record(topic, payload, stamp_s)
 
     def observe(self, value: object) -> None:
         """Daemon observer: driver values become recorded maps."""
@@ -105,3 +115,23 @@ class SessionRecorder:
     def close(self) -> None:
         """Finish the file and stop the WebSocket server (idempotent)."""
         self._close_quietly()
+
+
+def session_from_config(cfg: Any) -> SessionRecorder | None:
+    """The recorder ``[record]`` asks for (``None``: neither a file nor the Foxglove WebSocket).
+
+    Raises ``b14d.config.ConfigError`` naming ``record.path`` (file cannot be created) or
+    ``record.foxglove_port`` (the port does not bind).
+    """
+    from b14d.config import ConfigError
+
+    rec = cfg.record
+    if not rec.path and not rec.foxglove_port:
+        return None
+    try:
+        return SessionRecorder(rec.path or None, foxglove_port=rec.foxglove_port or None,
+                               foxglove_host=rec.foxglove_host)
+    except OSError as exc:
+        raise ConfigError([("record.path", f"cannot record into {rec.path!r}: {exc}")]) from exc
+    except RuntimeError as exc:  # foxglove's server errors (e.g. "Failed to bind port")
+        raise ConfigError([("record.foxglove_port", f"{rec.foxglove_host}:{rec.foxglove_port}: {exc}")]) from exc

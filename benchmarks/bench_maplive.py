@@ -183,6 +183,7 @@ class Collected:
     world_segments: npt.NDArray[np.float64]
     start: tuple[float, float, float]
     notes: list[str] = field(default_factory=list)
+    vis_scans: list[Scan] = field(default_factory=list)  # the paper's recording, in the world frame
 
 
 async def _collect(tmp: Path, sim_s: float) -> Collected:
@@ -208,9 +209,14 @@ async def _collect(tmp: Path, sim_s: float) -> Collected:
     daemon.add_observer(observe)  # before the mapper: the truth of a scan's pose is known when it is decided
     mapper.attach(daemon)
 
+    vis_box: list[Any] = []
+
     async def stop_later() -> None:
+        from b14d.commands.demo import _visualization_run
+
         await daemon.ready.wait()
         await daemon.clock.sleep(sim_s)
+        vis_box.append(await _visualization_run(daemon, mapper))  # the paper's 2.25 m recording
         daemon.request_stop()
 
     daemon.add_task("stop", stop_later)
@@ -223,7 +229,12 @@ async def _collect(tmp: Path, sim_s: float) -> Collected:
     segs, _ = world.segment_array()
     start = (world.start[0], world.start[1], math.radians(world.start[2]))
     notes = [f"collector: {sink.samples} samples in {sink.runs} runs, discards {dict(wander.discards)}"]
-    return Collected(list(mapper.history), poses, params, fusion.model, fusion.samples_learnt, segs, start, notes)
+    vis = vis_box[0] if vis_box else None
+    history = [sc for sc in mapper.history if vis is None or sc.index < vis.first_index]  # the wander only
+    vis_scans = [] if vis is None else vis.anchored(
+        [sc for sc in mapper.history if vis.first_index <= sc.index <= vis.last_index])
+    return Collected(history, poses[:len(history)], params, fusion.model, fusion.samples_learnt, segs, start, notes,
+                     vis_scans)
 
 
 def _grid_params_world(c: Collected) -> MapperParams:
@@ -267,10 +278,14 @@ def bench_quality(c: Collected) -> None:
     world_params = _grid_params_world(c)
     true_scans = _with_poses(c.scans, c.true_poses)
     print("  map quality (cell accuracy over classified cells / wall coverage; tolerance in cells of 5 cm):")
-    print(f"    {'poses':<10} {'combine':<8} {'prune':>5} {'tol':>3}   {'raw acc':>7} {'raw cov':>7}   "
+    print("    scans: 'wander' = the whole collection run (odometry poses / the simulator's true poses); '2.25m run' ="
+          " the paper's recording (a straight drive after training, odometry anchored at the true start)")
+    print(f"    {'scans/poses':<12} {'combine':<8} {'prune':>5} {'tol':>3}   {'raw acc':>7} {'raw cov':>7}   "
           f"{'fused acc':>9} {'fused cov':>9}   fused better on both?")
-    for poses, scans, params, segs in (("odometry", c.scans, c.params, segs_odom),
-                                       ("true", true_scans, world_params, c.world_segments)):
+    sets = [("wander/odom", c.scans, c.params, segs_odom), ("wander/true", true_scans, world_params, c.world_segments)]
+    if c.vis_scans:
+        sets.append(("2.25m run", c.vis_scans, world_params, c.world_segments))
+    for poses, scans, params, segs in sets:
         for comb, prune in (("median", 0), ("mean", 0), ("median", 2)):
             model = _combined(c.model, comb)
             if prune:
@@ -279,7 +294,7 @@ def bench_quality(c: Collected) -> None:
             for tol in (1, 2):
                 (_, qr), (_, qf) = _quality_rows(painter, segs, tol)
                 better = qf.cell_accuracy > qr.cell_accuracy and qf.wall_coverage > qr.wall_coverage
-                print(f"    {poses:<10} {comb:<8} {prune:>5} {tol:>3}   {qr.cell_accuracy:7.3f} "
+                print(f"    {poses:<12} {comb:<8} {prune:>5} {tol:>3}   {qr.cell_accuracy:7.3f} "
                       f"{qr.wall_coverage:7.3f}   {qf.cell_accuracy:9.3f} {qf.wall_coverage:9.3f}   "
                       f"{'yes' if better else 'NO'}")
 

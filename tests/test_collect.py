@@ -292,6 +292,29 @@ def test_sigkill_mid_collection_leaves_a_valid_file_and_a_rerun_only_appends(tmp
     assert after.count(b"\n") - 1 == n_before + 20
 
 
+def test_ctrl_c_stops_keeps_completed_runs_writes_the_summary_and_exits_130(tmp_path: Path) -> None:
+    out = tmp_path / "d.csv"
+    proc = subprocess.Popen([*B14D, "-q", "collect", "--samples", "100000", "--out", str(out), "--camera", ""],
+                            cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while _rows(out) < 10:
+            assert proc.poll() is None, "collector exited early"
+            assert time.monotonic() < deadline, "no rows within 60 s"
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == 130, stderr
+    assert validate(out) == []
+    n = _rows(out)
+    assert n >= 10 and f"samples: {n}" in stdout
+    assert (tmp_path / "d_summary.json").is_file() and "interrupted" in stderr
+
+
 # ---------------------------------------------------------------------------------------- remote collector
 
 

@@ -193,7 +193,7 @@ async def test_switches_to_virtual_sensors_after_min_samples() -> None:
         assert ranges[-1]["source"] == "artmap" and all(0.0 <= r < 4.0 for r in ranges[-1]["ranges_m"])
         grids = [p[1] for p in published if p[0] == "grid"]
         assert grids[-1]["source"] == "artmap"
-        assert {"map_params", "grid", "range"} <= set(recorded)
+        assert recorded == ["map_params"]  # grid and range reach a recorder through the daemon's publish path
     finally:
         task.cancel()
         await asyncio.gather(task, return_exceptions=True)
@@ -249,3 +249,33 @@ async def test_replay_of_a_recording_gives_the_live_grid(tmp_path: Path) -> None
     rebuilt = read_map_yaml(out / "map.yaml")
     assert np.array_equal(rebuilt.trinary, mapper.painter.raw.trinary())
     assert (out / "map.png").is_file()
+
+
+def test_run_record_and_foxglove_options(tmp_path: Path) -> None:
+    from b14d.cli import build_parser
+    from b14d.commands.run import _load
+
+    args = build_parser().parse_args(["run", "--record", str(tmp_path / "s.mcap"), "--foxglove"])
+    cfg = _load(args)
+    assert cfg.record.path == str(tmp_path / "s.mcap") and cfg.record.foxglove_port == 8765
+    assert cfg.record.foxglove_host == "127.0.0.1" and cfg.mapping.enabled  # recording turns the grid on
+    plain = _load(build_parser().parse_args(["run"]))
+    assert plain.record.path == "" and plain.record.foxglove_port == 0 and not plain.mapping.enabled
+
+
+def test_unwritable_recording_and_bad_model_are_config_errors(tmp_path: Path) -> None:
+    from b14d.config import ConfigError, parse_config
+    from b14d.mapper import install_mapper
+    from b14d.session import session_from_config
+
+    blocker = tmp_path / "a_file"
+    blocker.write_text("x")
+    with pytest.raises(ConfigError) as info:
+        session_from_config(parse_config({"record": {"path": str(blocker / "s.mcap")}}))
+    assert info.value.key == "record.path" and "a_file" in str(info.value)
+    cfg = make_config(tmp_path, fusion={"model": str(tmp_path / "missing.npz")})
+    daemon = Daemon(cfg, clock=ScaledClock(1.0), base=FakeBase(ScaledClock(1.0)))
+    with pytest.raises(ConfigError) as info:
+        install_mapper(daemon, cfg)
+    assert info.value.key == "fusion.model" and "missing.npz" in str(info.value)
+    assert install_mapper(daemon, make_config(tmp_path)) is None  # mapping off by default

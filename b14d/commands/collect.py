@@ -16,16 +16,16 @@ Standalone (no robot: the simulator, in this process)::
     b14d collect --samples N --out FILE.csv [--world W] [--speed X] [--seed S] [--camera URL]
 
 starts a daemon on ``sim://W?speed=X&seed=S`` (``--speed max``, the default, is lock-step: as fast as the host
-allows) with the ``wander_collect`` behaviour, ZeroMQ sockets on ``ipc://`` endpoints in a temporary
-directory, and visual sonar from the simulated camera (``--camera sim://...``; ``--camera ''`` = sonar only).
-The camera renders *on demand*, only when the behaviour takes a snapshot (the simulator knows the true pose
-at that instant), instead of at a frame rate: the same images, a fraction of the work. A progress bar on
-stderr shows samples, runs, samples/min and the ETA. It stops when N *new* rows have been appended
-(the run that crosses N is truncated to exactly N; rows already in the file, e.g. regenerated after a
+allows) with the ``wander_collect`` behaviour (turning at 1.5 rad/s: see ``STANDALONE_BASE``), ZeroMQ sockets on
+``ipc://`` endpoints in a temporary directory, and visual sonar from the simulated camera (``--camera sim://...``;
+``--camera ''`` = sonar only). The camera renders *on demand*, only when the behaviour takes a snapshot (the
+simulator knows the true pose at that instant), instead of at a frame rate: the same images, a fraction of the
+work. A progress bar on stderr shows samples, runs, samples/min and the ETA. It stops when N *new* rows have been
+appended (the run that crosses N is truncated to exactly N; rows already in the file, e.g. regenerated after a
 restart with the same seed, do not count), writes the summary next to the CSV (``NAME_summary.json``,
-``NAME_distances.png``, ``NAME_impact_angles.png``, ``NAME_impact_angles_sectors.png``: samples, runs,
-discards by reason, figure 3 histograms of the whole file) and exits 0. Ctrl-C (or SIGTERM) stops the robot,
-keeps every completed run (the run in flight is lost), writes the summary and exits 130.
+``NAME_distances.png``, ``NAME_impact_angles.png``, ``NAME_impact_angles_sectors.png``: samples, runs, discards by
+reason, figure 3 histograms of the whole file) and exits 0. Ctrl-C (or SIGTERM) stops the robot, keeps every
+completed run (the run in flight is lost), writes the summary and exits 130.
 
 Running the standalone form again on the same file appends (resume). With neither ``--connect`` nor
 ``--samples`` it is a usage error (exit 2).
@@ -43,17 +43,26 @@ import signal
 import sys
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import IO, Any
 
 from b14d.collection import SAMPLE_TOPIC, CollectionSink, install, sample_from_payload
 from b14d.dataset import DatasetError, DatasetWriter, Sample
+from behaviors.wander_collect import WanderCollectParams
 from drivers.types import Observation, VisualSonar
 
 log = logging.getLogger(__name__)
 
 EXIT_INTERRUPTED = 130
+# The standalone simulator's collection profile (measured, benchmarks/bench_collect.py: ~1.4x faster than the
+# daemon defaults, labels unchanged within their noise, tests/test_collect.py): turns at 1.5 rad/s instead of
+# the conservative 1.0 of [base] (the turns are half of the collection time; 2.0 gains nothing more: the
+# approach to the heading dominates), axis commands resent every 0.2 s (the simulated firmware's failsafe is
+# 0.5 s; changes are still sent at once).
+STANDALONE_TURN_RADPS = 1.5
+STANDALONE_BASE: dict[str, Any] = {"max_w_radps": 1.5, "accel_radps2": 3.0, "command_period_s": 0.2}
+STANDALONE_SIM_OPTIONS = ""  # "&latency=0.05" gains ~7% more but detects walls ~3 cm late (biased labels)
 DEFAULT_CAMERA = "sim://"
 RUN_IDLE_FLUSH_S = 1.0  # remote: a run with no new sample for this long (wall) is written as it is
 
@@ -237,16 +246,16 @@ class StandaloneResult:
 
 
 def standalone_url(world: str, speed: str, seed: int) -> str:
-    return f"sim://{world}?speed={speed}&seed={seed}"
+    return f"sim://{world}?speed={speed}&seed={seed}{STANDALONE_SIM_OPTIONS}"
 
 
-def _standalone_config(url: str, tmp: str) -> Any:
+def _standalone_config(url: str, tmp: str, base: Mapping[str, Any] | None = None) -> Any:
     from b14d.config import parse_config
 
     # Rate limits off: nobody subscribes here, and the rate-limited path of the Publisher spins without
     # advancing lock-step time (its wall timeout is 0 under the LockstepClock).
     return parse_config({
-        "base": {"url": url},
+        "base": {"url": url, **(base or {})},
         "zmq": {"pub": f"ipc://{tmp}/pub", "rpc": f"ipc://{tmp}/rpc", "odom_hz": 0, "sonar_hz": 0, "ir_hz": 0,
                 "bump_hz": 0, "vsonar_hz": 0},
         "behavior": {"initial": "wander_collect"},
@@ -264,26 +273,32 @@ async def collect_standalone(
     progress: Progress | None = None,
     observer: Callable[[Any, object], None] | None = None,
     install_signals: bool = True,
+    params: WanderCollectParams | None = None,
+    base: Mapping[str, Any] | None = None,
+    sim_options: str | None = None,
 ) -> StandaloneResult:
     """Collect ``samples`` new rows into ``out`` with an in-process simulated robot (see the module docstring).
 
     Must run on the loop matching the clock (``drivers.sim.lockstep.run`` for ``speed="max"``). ``observer``
     (tests) is called as ``observer(daemon, value)`` for every driver value, with the daemon (ground truth:
-    ``daemon.transport.robot``).
+    ``daemon.transport.robot``). ``params`` replaces the behaviour's parameters (its seed is used as given),
+    ``base`` overrides ``[base]`` settings (default :data:`STANDALONE_BASE`), ``sim_options`` replaces the
+    extra ``sim://`` URL options (default :data:`STANDALONE_SIM_OPTIONS`).
     """
     from b14d.runtime import Daemon
-    from behaviors.wander_collect import WanderCollectParams
     from drivers.transport import clock_for_url, open_transport
 
-    url = standalone_url(world, speed, seed)
+    url = f"sim://{world}?speed={speed}&seed={seed}{STANDALONE_SIM_OPTIONS if sim_options is None else sim_options}"
     clock = clock_for_url(url)
     interrupted = False
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory(prefix="b14d-collect-") as tmp, DatasetWriter(out) as writer:
         transport = open_transport(url, clock=clock)
-        daemon = Daemon(_standalone_config(url, tmp), clock=clock, transport=transport)
+        daemon = Daemon(_standalone_config(url, tmp, STANDALONE_BASE if base is None else base), clock=clock,
+                        transport=transport)
         hook = SimVisualSonar(camera, transport, clock) if camera else None
-        sink, wander = install(daemon, writer, WanderCollectParams(seed=seed), obs_hook=hook, limit=samples,
+        wparams = params if params is not None else WanderCollectParams(seed=seed, turn_radps=STANDALONE_TURN_RADPS)
+        sink, wander = install(daemon, writer, wparams, obs_hook=hook, limit=samples,
                                on_limit=daemon.request_stop)
         if observer is not None:
             daemon.add_observer(lambda value: observer(daemon, value))

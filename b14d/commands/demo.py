@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import contextlib
+import dataclasses
 import logging
 import math
 import socket
@@ -43,6 +44,9 @@ DEFAULT_SIM_SECONDS = 2400.0
 DEFAULT_MIN_SAMPLES = 300
 DEFAULT_DRIFT_RADPM = -0.03  # the simulated floor veers right 0.03 rad/m (paper section 4.2's correction)
 WORLD = "bu-lab"
+PATH_SHOWN_S = 60.0
+VIS_TRAVEL_M = 2.25  # paper 000 section 4.2: "the robot moves forward 2.25 meters in the training area"
+VIS_SPEED_MPS = 0.3
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -137,6 +141,43 @@ def grid_geometry(segments: npt.NDArray[np.float64], resolution_m: float, margin
     return {"origin_m": (ox, oy), "width_m": w, "height_m": h}
 
 
+def _world_truth(world_name: str) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    from drivers.sim.world import load_world
+
+    world = load_world(world_name)
+    segs, _ = world.segment_array()
+    circles = np.array([[c.center[0], c.center[1], c.radius] for c in world.cylinders],
+                       dtype=np.float64).reshape(-1, 3)
+    return segs, circles
+
+
+@dataclass
+class _VisRun:
+    """The paper's recording (section 4.2): a straight drive after training, its scans ``first..last_index``.
+
+    Its odometry poses are re-anchored at the simulator's true pose at the start (as the paper's recording
+    started at a known spot in the room), so the maps can be drawn over the true walls.
+    """
+
+    first_index: int
+    odom_anchor: tuple[float, float, float]
+    true_anchor: tuple[float, float, float]
+    last_index: int = -1
+    travel_m: float = 0.0
+
+    def anchored(self, scans: list[Any]) -> list[Any]:
+        ox, oy, oth = self.odom_anchor
+        tx, ty, tth = self.true_anchor
+        rot = tth - oth
+        c, s = math.cos(rot), math.sin(rot)
+        out = []
+        for sc in scans:
+            dx, dy = sc.pose[0] - ox, sc.pose[1] - oy
+            pose = (tx + c * dx - s * dy, ty + s * dx + c * dy, math.remainder(sc.pose[2] + rot, 2 * math.pi))
+            out.append(dataclasses.replace(sc, pose=pose))
+        return out
+
+
 @dataclass
 class _Outcome:
     run_dir: Path
@@ -214,6 +255,7 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
         print(f"  live in Foxglove: open a connection to ws://127.0.0.1:{session.foxglove_port}")
 
     nudges = [0]
+    vis_box: list[_VisRun] = []
 
     async def supervise() -> None:
         await asyncio.wait_for(daemon.ready.wait(), 30)
@@ -223,7 +265,6 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
         while daemon.clock.now_s() < args.sim_seconds:
             await unstick.check()
             nudges[0] = unstick.nudges
-            session.record("status", daemon.status(), daemon.clock.now_s())
             if mapper.source == "artmap" and not announced:
                 announced = True
                 print(f"  [{daemon.clock.now_s():6.0f} s] {fusion.samples_learnt} samples learnt: mapping switched "
@@ -235,6 +276,9 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
                       f"scans {mapper.selector.count:5d}"
                       f"  mapping from {mapper.source}", flush=True)
             await daemon.clock.sleep(1.0)
+        print(f"  [{daemon.clock.now_s():6.0f} s] collection over: the paper's recording, "
+              f"{VIS_TRAVEL_M} m straight across the room")
+        vis_box.append(await _visualization_run(daemon, mapper))
         daemon.request_stop()
 
     daemon.add_task("demo", supervise)
@@ -250,9 +294,40 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     print(f"b14d demo: stopped after {daemon.clock.now_s():.0f} simulated s ({time.monotonic() - wall0:.0f} s wall); "
           "writing results")
     outcome = _write_results(run_dir, wander=wander, nudges=nudges[0], mapper=mapper, fusion=fusion, params=params,
-                             segments=segments, circles=circles, rows=sink.rows_written)
+                             segments=segments, circles=circles, rows=sink.rows_written,
+                             vis=vis_box[0] if vis_box else None)
     print("\n".join(outcome.lines))
     return 0
+
+
+async def _visualization_run(daemon: Any, mapper: Any) -> _VisRun:
+    """Carry the robot to the world's start (the simulator's teleport), let the sonar ring refresh, then drive
+    straight ``VIS_TRAVEL_M`` under teleop; the scans of that drive make the paper-style figures."""
+    from drivers.sim.world import load_world
+    from drivers.types import VelocityCommand
+
+    d = daemon
+    d.switch_behavior("teleop")
+    d.teleop.command(VelocityCommand(0.0, 0.0), 1.0)
+    await d.clock.sleep(1.0)
+    robot = d.transport.robot
+    sx, sy, sdeg = load_world(WORLD).start
+    robot.set_pose(sx, sy, math.radians(sdeg))
+    await d.clock.sleep(1.5)  # a full ring (240 ms) and a period-rule integration at the new place
+    start_pose = mapper.selector.pose
+    vis = _VisRun(first_index=mapper.selector.count, odom_anchor=start_pose, true_anchor=robot.true_pose())
+    duration_s = VIS_TRAVEL_M / VIS_SPEED_MPS
+    t_end = d.clock.now_s() + duration_s
+    while d.clock.now_s() < t_end:
+        d.teleop.command(VelocityCommand(VIS_SPEED_MPS, 0.0), 0.5)
+        await d.clock.sleep(0.2)
+    d.teleop.command(VelocityCommand(0.0, 0.0), 1.0)
+    await d.clock.sleep(1.0)
+    end = mapper.selector.pose
+    vis.last_index = mapper.selector.count - 1
+    vis.travel_m = math.hypot(end[0] - start_pose[0], end[1] - start_pose[1])
+    await d.clock.sleep(0.5)  # let the mapper's worker catch up before the stop
+    return vis
 
 
 class _Unstick:
@@ -307,7 +382,8 @@ def _categories(fusion: Any) -> int:
 
 
 def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusion: Any, params: Any,
-                   segments: npt.NDArray[np.float64], circles: npt.NDArray[np.float64], rows: int) -> _Outcome:
+                   segments: npt.NDArray[np.float64], circles: npt.NDArray[np.float64], rows: int,
+                   vis: _VisRun | None) -> _Outcome:
     from b14d.fusion import VirtualSensors
     from b14d.mapper import paint_scans
     from mapping import map_quality, save_map, write_png
@@ -322,29 +398,45 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
     if not scans:
         out.lines.append("b14d demo: no scan was integrated (did the simulated base start?)")
         return out
-    painter = paint_scans(scans, params, sensors=sensors)
-    path_xy = np.array([s.pose[:2] for s in scans]).reshape(-1, 2)
-    grids = [("raw", "raw sonar", painter.raw)]
-    if painter.fused is not None:
-        grids.append(("fused", f"ARTMAP virtual sensors ({fusion.params.combine} of 5 voters)", painter.fused))
-    table = [f"{'map':<6} {'cell accuracy':>14} {'wall coverage':>14} {'occ precision':>14} {'free accuracy':>14}"]
-    for key, _what, grid in grids:
-        save_map(grid, run_dir / f"map_{key}")
-        write_png(run_dir / f"map_{key}.png", grid, path_xy=path_xy, robot_pose=scans[-1].pose,
-                  truth_segments=segments, truth_circles=circles if len(circles) else None, scale=4)
-        q = map_quality(grid, segments, circles if len(circles) else None)
-        table.append(f"{key:<6} {q.cell_accuracy:14.3f} {q.wall_coverage:14.3f} {q.occupied_precision:14.3f} "
-                     f"{q.free_accuracy:14.3f}")
+    world_segs, world_circles = _world_truth(WORLD)
+    sets: list[tuple[str, str, list[Any], Any, npt.NDArray[np.float64], npt.NDArray[np.float64]]] = []
+    if vis is not None:
+        vis_scans = vis.anchored([sc for sc in scans if vis.first_index <= sc.index <= vis.last_index])
+        if vis_scans:
+            vis_params = dataclasses.replace(params, drift_radpm=0.0, **grid_geometry(world_segs, params.resolution_m))
+            sets.append(("", f"the paper's recording: {vis.travel_m:.2f} m straight across the room after training",
+                         vis_scans, vis_params, world_segs, world_circles))
+    sets.append(("_session", "the whole session (odometry frame, drift-corrected)", scans, params, segments, circles))
+    head = f"{'map':<14} {'cell accuracy':>14} {'wall coverage':>14} {'occ precision':>14} {'free accuracy':>14}"
+    tables: list[str] = []
+    written: list[str] = []
+    for suffix, title, set_scans, set_params, segs, circs in sets:
+        painter = paint_scans(set_scans, set_params, sensors=sensors)
+        # The session's path: its last minute only (forty minutes of wander would scribble over the map).
+        recent = [sc for sc in set_scans if sc.stamp_s >= set_scans[-1].stamp_s - PATH_SHOWN_S] if suffix else set_scans
+        path_xy = np.array([sc.pose[:2] for sc in recent]).reshape(-1, 2)
+        grids = [("raw", "raw sonar", painter.raw)]
+        if painter.fused is not None:
+            grids.append(("fused", f"ARTMAP virtual sensors, {fusion.params.combine} of 5 voters", painter.fused))
+        tables += ["", f"{title}: {len(set_scans)} scans", head]
+        for key, what, grid in grids:
+            name = f"map_{key}{suffix}"
+            save_map(grid, run_dir / name)
+            write_png(run_dir / f"{name}.png", grid, path_xy=path_xy, robot_pose=set_scans[-1].pose,
+                      truth_segments=segs, truth_circles=circs if len(circs) else None, scale=4)
+            q = map_quality(grid, segs, circs if len(circs) else None)
+            tables.append(f"{name:<14} {q.cell_accuracy:14.3f} {q.wall_coverage:14.3f} {q.occupied_precision:14.3f} "
+                          f"{q.free_accuracy:14.3f}")
+            written.append(f"  {run_dir / name}.png  ({what}; {title.split(':')[0]}; also .pgm + .yaml)")
     summary = [
         "b14d demo summary (paper 000 on the simulated bu-lab)",
         f"samples collected: {rows}   learnt: {fusion.samples_learnt}   categories (5 voters): {_categories(fusion)}",
         f"scans integrated: {len(scans)}   mapping switched to virtual sensors at scan: {mapper.switched_at}",
         f"collector discards: {dict(wander.discards)}   nudges out of a stuck loop: {nudges}",
-        f"grid: {painter.raw.width}x{painter.raw.height} cells at {params.resolution_m} m, "
-        f"drift correction {params.drift_radpm} rad/m",
+        f"grid: {params.resolution_m} m cells, drift correction {params.drift_radpm} rad/m",
         "",
-        "map quality against the simulator's walls (cells within 1 cell of a wall count as right):",
-        *table,
+        "map quality against the simulator's walls (occupied cells within 1 cell of a wall count as right):",
+        *tables,
     ]
     (run_dir / "summary.txt").write_text("\n".join(summary) + "\n", encoding="utf-8")
     d = run_dir
@@ -354,10 +446,11 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
         f"  {d / 'dataset.csv'}  ({rows} labelled samples)",
         f"  {model_path}" if model_path.exists() else "  (no model: nothing was learnt)",
         f"  {d / 'session.mcap'}",
-        *[f"  {d / f'map_{k}.png'}  ({what}; also .pgm + .yaml)" for k, what, _ in grids],
+        *written,
         f"  {d / 'summary.txt'}",
         "how to view:",
-        "  the maps: open the PNGs (gray unknown, black occupied, white free, red path, green the true walls)",
+        "  the maps: open the PNGs (gray unknown, black occupied, white free; red: the robot's path;",
+        "            green: the true walls)",
         f"  the recording: open {d / 'session.mcap'} in the Foxglove app (/grid, /sonar, /range, /tf)",
         f"  rebuild a map: b14d map {d / 'session.mcap'} --model {model_path} --out {d / 'rebuilt'}",
         "  live, while a demo or daemon runs: b14d tap grid range sample status",

@@ -29,12 +29,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--base", metavar="URL", default=None, help="override [base] url (serial://, pty://, sim://)")
     p.add_argument("--pub", metavar="ENDPOINT", default=None, help="override [zmq] pub (telemetry PUB endpoint)")
     p.add_argument("--rpc", metavar="ENDPOINT", default=None, help="override [zmq] rpc (command endpoint)")
+    p.add_argument("--record", metavar="FILE.mcap", default=None,
+                   help="override [record] path: record odometry, sonar, IR, visual sonar, virtual ranges, grids and "
+                        "status into this MCAP file (turns [mapping] on; b14d map FILE.mcap rebuilds the map)")
+    p.add_argument("--foxglove", metavar="PORT", nargs="?", type=int, const=8765, default=None,
+                   help="override [record] foxglove_port: serve the live stream to the Foxglove app over its "
+                        "WebSocket on [record] foxglove_host (loopback by default), PORT default 8765")
     p.add_argument("--check-config", action="store_true", help="validate the configuration and exit")
     p.set_defaults(func=run)
 
 
 def _load(args: argparse.Namespace) -> Config:
-    overrides = {"base.url": args.base, "zmq.pub": args.pub, "zmq.rpc": args.rpc}
+    overrides = {"base.url": args.base, "zmq.pub": args.pub, "zmq.rpc": args.rpc,
+                 "record.path": getattr(args, "record", None), "record.foxglove_port": getattr(args, "foxglove", None),
+                 "mapping.enabled": True if getattr(args, "record", None) else None}
     cfg = load_config(args.config, overrides)
     _check_base_url(cfg.base.url)
     return cfg
@@ -93,19 +101,29 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def _serve(cfg: Config) -> None:
+    from b14d.mapper import install_mapper
     from b14d.notify import Notifier
     from b14d.runtime import Daemon
+    from b14d.session import session_from_config
 
     # The environment is read here, at start-up, and handed down (no module reads it on its own).
     daemon = Daemon(cfg, notifier=Notifier.from_env(os.environ))
-    loop = asyncio.get_running_loop()
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        loop.add_signal_handler(sig, daemon.request_stop)
+    session = session_from_config(cfg)  # [record]: MCAP file and/or Foxglove WebSocket (raises ConfigError)
     try:
-        await daemon.run()
-    finally:
+        if session is not None:
+            session.attach(daemon)  # before the mapper, so it records every value the mapper integrates
+        install_mapper(daemon, cfg, record=session.record if session is not None else None)
+        loop = asyncio.get_running_loop()
         for sig in (signal.SIGTERM, signal.SIGINT):
-            loop.remove_signal_handler(sig)
+            loop.add_signal_handler(sig, daemon.request_stop)
+        try:
+            await daemon.run()
+        finally:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                loop.remove_signal_handler(sig)
+    finally:
+        if session is not None:
+            session.close()
 
 
 def _leaves(exc: BaseException) -> list[BaseException]:

@@ -28,9 +28,8 @@ The topic ``sample`` is never rate-limited or conflated: :class:`b14d.publisher.
 topics listed in ``[zmq]`` rates (``ZmqSection.rates_hz``), and ``sample`` is not one of them
 (:func:`check_sample_unlimited` verifies it at start-up).
 
-Behaviour protocol: :class:`b14d.runtime.Daemon` steps behaviours returning a ``(command, events)`` tuple,
-while ``behaviors.base.Behavior.step`` returns a :class:`behaviors.base.BehaviorOutput`. :class:`RuntimeAdapter`
-bridges the two (and passes a behaviour that already returns a tuple through unchanged).
+The behaviour runs under :class:`WithObservationHook`, so the standalone collector can attach a visual
+sonar rendered on demand at snapshot time instead of at a frame rate.
 """
 
 from __future__ import annotations
@@ -40,14 +39,14 @@ import logging
 import math
 import time
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any
 
 from b14d.dataset import DatasetError, DatasetWriter, Sample
 from behaviors.base import Behavior as BehaviorsBehavior
 from behaviors.base import BehaviorOutput
 from behaviors.wander_collect import Discarded, LabelledSnapshot, RunCompleted
-from drivers.types import Observation, VelocityCommand
+from drivers.types import Observation
 
 if TYPE_CHECKING:
     from b14d.rpc import Request
@@ -58,7 +57,7 @@ __all__ = [
     "SAMPLE_TOPIC",
     "STATUS_TOPIC",
     "CollectionSink",
-    "RuntimeAdapter",
+    "WithObservationHook",
     "check_sample_unlimited",
     "install",
     "new_session_id",
@@ -295,10 +294,9 @@ class CollectionSink:
         }
 
 
-class RuntimeAdapter:
-    """Runs a ``behaviors.base`` behaviour (``step -> BehaviorOutput``) in :class:`b14d.runtime.Daemon`, whose
-    protocol is ``step -> (command, events)``. ``obs_hook`` may replace the observation first (e.g. attach an
-    on-demand visual sonar)."""
+class WithObservationHook:
+    """Runs a behaviour on observations passed through ``obs_hook`` first (e.g. to attach a visual sonar
+    rendered on demand at snapshot time), under the behaviour's own name."""
 
     def __init__(self, behavior: BehaviorsBehavior,
                  obs_hook: Callable[[Observation], Observation] | None = None) -> None:
@@ -309,14 +307,10 @@ class RuntimeAdapter:
     def reset(self) -> None:
         self.behavior.reset()
 
-    def step(self, observation: Observation) -> tuple[VelocityCommand | None, Sequence[object]]:
+    def step(self, observation: Observation) -> BehaviorOutput:
         if self._obs_hook is not None:
             observation = self._obs_hook(observation)
-        out: Any = self.behavior.step(observation)
-        if isinstance(out, BehaviorOutput):
-            return out.command, out.events
-        command, events = out
-        return command, events
+        return self.behavior.step(observation)
 
 
 def install(
@@ -351,7 +345,7 @@ def install(
 
     sink = CollectionSink(writer, daemon.publish, on_pause=pause, limit=limit, on_limit=on_limit)
     sink.behavior_discards = wander.discards
-    daemon.add_behavior(RuntimeAdapter(wander, obs_hook))
+    daemon.add_behavior(WithObservationHook(wander, obs_hook))
     daemon.add_event_sink(sink)
 
     def command(req: Request) -> dict[str, Any]:
@@ -362,6 +356,7 @@ def install(
                 sink.resume()
         return sink.status()
 
+    daemon.add_status_provider("collection", sink.status)
     daemon.registry.register("collection", command, args=("resume",),
                              help="collection counters (samples, runs, discards by reason, last write error); "
                                   "resume=true clears a write error")

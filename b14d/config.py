@@ -1,9 +1,10 @@
 """Typed daemon configuration: frozen dataclasses loaded from TOML (``tomllib``) and validated once.
 
 The file has one table per section (``[base]``, ``[zmq]``, ``[camera]``, ``[behavior]``, ``[record]``,
-``[mapping]``, ``[fusion]``); each section is one frozen dataclass below, and :class:`Config` holds them.
+``[mapping]``, ``[fusion]``, ``[collect]``); each section is one frozen dataclass below, and :class:`Config` holds them.
 ``[vsonar]`` is a flat table whose keys belong to ``drivers.vsonar`` (validated by its
-``params_from_mapping``, still here and still once).
+``params_from_mapping``, still here and still once); likewise ``[wander]`` belongs to
+``behaviors.wander_collect`` (:func:`wander_params`).
 A missing key takes its default, so an empty file (or no file) is the default daemon: the in-process
 simulator in ``bu-lab``.
 
@@ -290,6 +291,14 @@ class FusionSection:
 
 
 @dataclass(frozen=True)
+class CollectSection:
+    """``[collect]``: where the ``wander_collect`` behaviour's labelled runs go (``b14d.collection``)."""
+
+    dataset: str = setting("", "dataset CSV the labelled runs are appended to (durably, one run at a time); "
+                               "'' = publish them on topic sample only")
+
+
+@dataclass(frozen=True)
 class Config:
     """The whole daemon configuration: one field per TOML section."""
 
@@ -300,9 +309,38 @@ class Config:
     record: RecordSection = field(default_factory=RecordSection)
     mapping: MappingSection = field(default_factory=MappingSection)
     fusion: FusionSection = field(default_factory=FusionSection)
+    collect: CollectSection = field(default_factory=CollectSection)
+    # The random-wander collector's parameters are owned and validated by behaviors.wander_collect.
+    wander: dict[str, Any] = field(default_factory=dict, metadata={
+        "doc": "random-wander collection parameters (behaviors.wander_collect.WanderCollectParams fields)",
+        "validate": "_validate_wander"})
     # Visual sonar parameters are owned and validated by drivers.vsonar (params_from_mapping): a flat table.
     vsonar: dict[str, Any] = field(default_factory=dict, metadata={
         "doc": "visual sonar parameters (drivers.vsonar.params_from_mapping keys)", "validate": "_validate_vsonar"})
+
+
+def wander_params(table: Mapping[str, Any]) -> Any:
+    """``WanderCollectParams`` from the ``[wander]`` table; raises ``ValueError`` naming a bad key."""
+    import dataclasses
+
+    from behaviors.wander_collect import WanderCollectParams
+
+    known = {f.name for f in dataclasses.fields(WanderCollectParams)}
+    for key, value in table.items():
+        if key not in known:
+            raise ValueError(f"unknown key {key!r} (known: {', '.join(sorted(known))})")
+        if isinstance(value, bool) != isinstance(getattr(WanderCollectParams(), key), bool) or not isinstance(
+                value, (int, float, bool)):
+            raise ValueError(f"{key}: expected a {type(getattr(WanderCollectParams(), key)).__name__}, "
+                             f"got {value!r}")
+    return WanderCollectParams(**dict(table))
+
+
+def _validate_wander(table: Mapping[str, Any]) -> None:
+    try:
+        wander_params(table)
+    except ValueError as exc:
+        raise errors.ConfigError(f"wander: {exc}") from exc
 
 
 def _validate_vsonar(table: Mapping[str, Any]) -> None:

@@ -23,10 +23,10 @@ driver stops the motors in its cancellation path. Shutdown is the same path on p
 group, so the driver sends zero velocity and its shutdown sequence, the exit stack closes files and sockets,
 and :meth:`run` returns normally.
 
-Behaviours: anything with a ``name`` and ``step(observation) -> (VelocityCommand | None, events)``
-(:class:`Behavior`; ``behaviors/`` classes satisfy it without importing b14d). ``None`` means "no command this
-tick"; the driver's host-side watchdog then stops the robot after ``base.command_timeout_s``. Built in:
-``idle`` (never commands) and ``teleop`` (holds the latest ``velocity`` RPC for its ``ttl_s``). A ``velocity``
+Behaviours follow ``behaviors.base.Behavior``: a ``name`` and ``step(observation) -> BehaviorOutput``
+(command and events). A ``None`` command means "no command this tick"; the driver's host-side watchdog then
+stops the robot after ``base.command_timeout_s``. Built in: ``idle`` (commands zero) and ``teleop`` (holds
+the latest ``velocity`` RPC for its ``ttl_s``). A ``velocity``
 command is accepted under ``idle`` (switching to ``teleop``) or ``teleop``; an autonomous behaviour must be
 switched off first. ``stop`` always stops the robot and switches to ``idle``.
 
@@ -45,8 +45,8 @@ import logging
 import math
 import time
 import urllib.parse
-from collections.abc import AsyncIterator, Awaitable, Callable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
+from collections.abc import AsyncIterator, Awaitable, Callable, Mapping
+from typing import TYPE_CHECKING, Any, Protocol
 
 import zmq
 import zmq.asyncio
@@ -56,6 +56,7 @@ from b14d.notify import Notifier
 from b14d.publisher import Publisher
 from b14d.rpc import CommandError, CommandRegistry, Request, RpcServer
 from b14d.wire import finite_or_none, payload_for, vsonar_payload
+from behaviors.base import Behavior, Idle, Teleop
 from drivers.clock import Clock
 from drivers.transport import clock_for_url, open_transport
 from drivers.types import Observation, VelocityCommand, VisualSonar
@@ -64,7 +65,7 @@ if TYPE_CHECKING:
     from drivers.camera import Camera
     from drivers.vsonar import VisualSonarParams
 
-__all__ = ["BaseLike", "Behavior", "Daemon", "IdleBehavior", "TeleopBehavior"]
+__all__ = ["BaseLike", "Daemon"]
 
 log = logging.getLogger(__name__)
 
@@ -72,20 +73,6 @@ Event = object
 EventSink = Callable[[Event], None]
 Observer = Callable[[object], None]
 PublishObserver = Callable[[str, Mapping[str, Any], float], None]
-
-
-@runtime_checkable
-class Behavior(Protocol):
-    """One behaviour: called every control period with the latest observation.
-
-    Returns the velocity to command (``None``: command nothing this tick) and events (plain values, e.g.
-    labelled samples) for the event sinks. Must not block; it may keep state. Optional ``reset()`` is
-    called each time the behaviour becomes active.
-    """
-
-    name: str
-
-    def step(self, observation: Observation) -> tuple[VelocityCommand | None, Sequence[Event]]: ...
 
 
 class BaseLike(Protocol):
@@ -108,41 +95,9 @@ class BaseLike(Protocol):
     def events(self) -> AsyncIterator[object]: ...
 
 
-class IdleBehavior:
-    """Commands nothing: the robot stands still (stopped on activation)."""
-
-    name = "idle"
-
-    def step(self, observation: Observation) -> tuple[VelocityCommand | None, Sequence[Event]]:
-        return None, ()
-
-
-class TeleopBehavior:
-    """Holds the latest remote ``velocity`` command until its expiry (clock seconds), then commands zero once."""
-
-    name = "teleop"
-
-    def __init__(self, clock: Clock) -> None:
-        self._clock = clock
-        self._command: VelocityCommand | None = None
-        self._until_s = -math.inf
-
-    def command(self, cmd: VelocityCommand, ttl_s: float) -> None:
-        """Drive ``cmd`` for ``ttl_s`` clock seconds from now."""
-        self._command = cmd
-        self._until_s = self._clock.now_s() + ttl_s
-
-    def reset(self) -> None:
-        self._command = None
-        self._until_s = -math.inf
-
-    def step(self, observation: Observation) -> tuple[VelocityCommand | None, Sequence[Event]]:
-        if self._command is None:
-            return None, ()
-        if self._clock.now_s() < self._until_s:
-            return self._command, ()
-        self._command = None
-        return VelocityCommand.zero(), ()
+# Keys of the status map that components may not claim with add_status_provider.
+_STATUS_KEYS = frozenset({"state", "ready", "battery_v", "frames_ok", "bad_frames", "bad_checksum", "bad_length",
+                          "missing_end", "uptime_s", "behavior", "camera", "base_url", "stats", "published_dropped"})
 
 
 class _ShutdownRequestedError(Exception):
@@ -177,14 +132,15 @@ class Daemon:
         self._ctx_override = zmq_context
         self.registry = CommandRegistry()
         self.behaviors: dict[str, Behavior] = {}
-        self.teleop = TeleopBehavior(self.clock)
-        self.add_behavior(IdleBehavior())
+        self.teleop = Teleop(default_ttl_s=config.behavior.teleop_ttl_s)
+        self.add_behavior(Idle())
         self.add_behavior(self.teleop)
         self._active: Behavior = self.behaviors["idle"]
         self._extra_tasks: list[tuple[str, Callable[[], Awaitable[None]]]] = []
         self._observers: list[Observer] = []
         self._event_sinks: list[EventSink] = []
         self._publish_observers: list[PublishObserver] = []
+        self._status_providers: dict[str, Callable[[], Mapping[str, Any]]] = {}
         self._stop = asyncio.Event()
         self.ready = asyncio.Event()  # set after the base handshake (READY=1)
         self.running = asyncio.Event()  # set once sockets are bound and tasks started
@@ -223,6 +179,13 @@ class Daemon:
     def add_event_sink(self, sink: EventSink) -> None:
         """Call ``sink(event)`` for every event a behaviour returns (e.g. labelled samples)."""
         self._event_sinks.append(sink)
+
+    def add_status_provider(self, name: str, provider: Callable[[], Mapping[str, Any]]) -> None:
+        """Add ``name: provider()`` to every ``status`` map (e.g. ``collection``: samples, discards, errors).
+        The provider runs in the loop thread and must return a small msgpack-able map quickly."""
+        if name in self._status_providers or name in _STATUS_KEYS:
+            raise ValueError(f"status key {name!r} is already taken")
+        self._status_providers[name] = provider
 
     def add_publish_observer(self, observer: PublishObserver) -> None:
         """Call ``observer(topic, payload, stamp_s)`` for every message handed to :meth:`publish`, before the
@@ -439,6 +402,7 @@ class Daemon:
             "base_url": self.config.base.url,
             "stats": {str(k): int(v) for k, v in stats.items()},
             "published_dropped": self.publisher.dropped if self.publisher is not None else 0,
+            **{name: dict(provider()) for name, provider in self._status_providers.items()},
         }
 
     def _status_text(self) -> str:
@@ -489,7 +453,8 @@ class Daemon:
         if obs is not None:
             behavior = self._active
             try:
-                command, events = behavior.step(obs)
+                out = behavior.step(obs)
+                command, events = out.command, out.events
                 if command is not None and behavior is self._active:
                     # Raises ValueError for a non-finite command: a behaviour bug, handled like any other.
                     base.set_velocity(command.v_mps, command.w_radps, self.config.behavior.command_ttl_s)

@@ -53,7 +53,8 @@ class Behavior(Protocol):
 
 
 class Idle:
-    """Commands zero velocity: the robot stands still."""
+    """Commands nothing: the robot stands still (the runtime stops it when a behaviour becomes active, and the
+    base keeps resending that zero), so an idle daemon adds no traffic of its own."""
 
     name = "idle"
 
@@ -61,32 +62,37 @@ class Idle:
         return None
 
     def step(self, obs: Observation) -> BehaviorOutput:
-        return BehaviorOutput(VelocityCommand.zero())
+        return BehaviorOutput(None)
 
 
 class Teleop:
-    """Passes through velocity requests from a remote operator (RPC ``velocity``), with a time-to-live.
+    """Passes through velocity requests from a remote operator (RPC ``velocity``), each with a time-to-live.
 
-    The runtime calls :meth:`request` when a ``velocity`` command arrives; a request older than its
-    ``ttl_s`` decays to zero, so a silent operator cannot leave the robot driving.
+    :meth:`command` sets the request; its ``ttl_s`` counts from the next control step (whose observation
+    stamp gives the time, so the behaviour needs no clock of its own). A request older than its ttl decays
+    to zero, so a silent operator cannot leave the robot driving.
     """
 
     name = "teleop"
 
     def __init__(self, default_ttl_s: float = 1.0) -> None:
         self._default_ttl_s = default_ttl_s
-        self._command = VelocityCommand.zero()
-        self._expires_s = float("-inf")
+        self.reset()
 
     def reset(self) -> None:
         self._command = VelocityCommand.zero()
-        self._expires_s = float("-inf")
+        self._ttl_s = 0.0
+        self._expires_s: float | None = float("-inf")
 
-    def request(self, command: VelocityCommand, now_s: float, ttl_s: float | None = None) -> None:
+    def command(self, command: VelocityCommand, ttl_s: float | None = None) -> None:
+        """Drive ``command`` for ``ttl_s`` seconds (default ``default_ttl_s``) from the next step."""
         self._command = command
-        self._expires_s = now_s + (self._default_ttl_s if ttl_s is None else ttl_s)
+        self._ttl_s = self._default_ttl_s if ttl_s is None else ttl_s
+        self._expires_s = None
 
     def step(self, obs: Observation) -> BehaviorOutput:
+        if self._expires_s is None:
+            self._expires_s = obs.stamp_s + self._ttl_s
         if obs.stamp_s > self._expires_s:
             return BehaviorOutput(VelocityCommand.zero())
         return BehaviorOutput(self._command)

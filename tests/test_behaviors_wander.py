@@ -189,12 +189,18 @@ def test_short_run_is_discarded() -> None:
 def test_idle_and_teleop() -> None:
     world = BoxWorld()
     obs = world.observe()
-    assert Idle().step(obs).command == VelocityCommand.zero()
+    assert Idle().step(obs).command is None
     teleop = Teleop(default_ttl_s=0.5)
-    teleop.request(VelocityCommand(0.2, 0.1), now_s=obs.stamp_s)
+    assert teleop.step(obs).command == VelocityCommand.zero()  # nothing requested yet
+    teleop.command(VelocityCommand(0.2, 0.1))
     assert teleop.step(obs).command == VelocityCommand(0.2, 0.1)
-    world.t += 1.0
+    world.t += 0.4
+    assert teleop.step(world.observe()).command == VelocityCommand(0.2, 0.1)
+    world.t += 0.2  # 0.6 s after the first step: past the 0.5 s ttl
     assert teleop.step(world.observe()).command == VelocityCommand.zero()
+    teleop.command(VelocityCommand(0.1, 0.0), ttl_s=2.0)
+    world.t += 1.5
+    assert teleop.step(world.observe()).command == VelocityCommand(0.1, 0.0)
 
 
 def test_ir_bearings_consistent_with_dataset_convention() -> None:

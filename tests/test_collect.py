@@ -213,9 +213,10 @@ def test_install_wires_behaviour_sink_and_collection_command(tmp_path: Path) -> 
         sink, wander = install(daemon, writer, WanderCollectParams(seed=4))
         assert "wander_collect" in daemon.behaviors and "collection" in daemon.registry.names()
         assert wander.params.session > 1_600_000_000_000  # unique per daemon start (ms since the epoch)
-        cmd, events = daemon.behaviors["wander_collect"].step(_observation())
-        assert cmd is not None and isinstance(events, tuple)
+        out = daemon.behaviors["wander_collect"].step(_observation())
+        assert out.command is not None and isinstance(out.events, tuple)
     assert sink.status()["state"] == "collecting"
+    assert daemon.status()["collection"] == sink.status()  # collection shows in the daemon's status
 
 
 def _observation() -> Any:
@@ -475,3 +476,41 @@ def test_collect_over_the_pty_path_with_a_remote_collector(tmp_path: Path) -> No
     # the label + the ring radius + a margin for beam width) for most samples.
     central = np.minimum(ds.S[:, 3], ds.S[:, 4])
     assert np.mean(central < ds.d_m + 0.5) > 0.7
+
+
+def test_b14d_run_collects_into_the_configured_dataset(tmp_path: Path) -> None:
+    """``b14d run`` with ``[collect] dataset`` and ``behavior.initial = "wander_collect"`` appends labelled
+    runs to the CSV; SIGTERM stops it cleanly with every completed run in a valid file."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from b14d.dataset import validate
+
+    csv_path = tmp_path / "robot.csv"
+    cfg = tmp_path / "b14d.toml"
+    cfg.write_text(
+        f'[base]\nurl = "sim://bu-lab?speed=20&seed=3"\nhandshake_timeout_s = 60.0\n'
+        f'[zmq]\npub = "ipc://{tmp_path}/pub"\nrpc = "ipc://{tmp_path}/rpc"\n'
+        f'[behavior]\ninitial = "wander_collect"\n[collect]\ndataset = "{csv_path}"\n'
+    )
+    log = tmp_path / "stderr.txt"
+    with log.open("wb") as err:
+        proc = subprocess.Popen([sys.executable, "-m", "b14d.cli", "-q", "run", "--config", str(cfg)],
+                                stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        deadline = time.monotonic() + 90.0
+        while time.monotonic() < deadline and proc.poll() is None:
+            if csv_path.exists() and csv_path.read_text().count("\n") >= 3:  # header + a run
+                break
+            time.sleep(0.5)
+        assert proc.poll() is None, log.read_text()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0, log.read_text()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert validate(csv_path) == []
+    assert csv_path.read_text().count("\n") >= 3

@@ -9,7 +9,16 @@ from pathlib import Path
 
 import pytest
 
-from b14d.config import Config, ConfigError, ModelOverrides, config_to_dict, iter_settings, load_config, parse_config
+from b14d.config import (
+    Config,
+    ConfigError,
+    ModelOverrides,
+    config_to_dict,
+    iter_settings,
+    load_config,
+    parse_config,
+    wander_params,
+)
 
 
 def test_defaults_run_the_simulator() -> None:
@@ -72,6 +81,10 @@ def test_load_file_and_overrides(tmp_path: Path) -> None:
         ({"vsonar": {"tilt_deg": 95.0}}, "vsonar", "tilt_deg"),
         ({"vsonar": {"colour": 1}}, "vsonar", "colour"),
         ({"vsonar": 3}, "vsonar", "must be a table"),
+        ({"wander": {"speed": 0.3}}, "wander", "unknown key 'speed'"),
+        ({"wander": {"speed_mps": "fast"}}, "wander", "speed_mps"),
+        ({"wander": {"speed_mps": -1.0}}, "wander", "speed_mps"),
+        ({"collect": {"dataset": 3}}, "collect.dataset", ""),
     ],
 )
 def test_bad_keys_are_named(data: dict[str, object], key: str, fragment: str) -> None:
@@ -125,11 +138,14 @@ def test_sample_config_is_valid_and_complete() -> None:
     # Uncommented, the sample's values are exactly the defaults (the preset's, for [base.constants]).
     uncommented = re.sub(r"^# ([a-z_]+ = )", r"\1", text, flags=re.MULTILINE)
     cfg = parse_config(tomllib.loads(uncommented))
-    reset = dataclasses.replace(cfg, base=dataclasses.replace(cfg.base, constants=ModelOverrides()), vsonar={})
+    reset = dataclasses.replace(cfg, base=dataclasses.replace(cfg.base, constants=ModelOverrides()), vsonar={},
+                                wander={})
     assert reset == Config()
+    from behaviors.wander_collect import WanderCollectParams
     from drivers.vsonar import VisualSonarParams, params_from_mapping
 
     assert params_from_mapping(cfg.vsonar) == VisualSonarParams()
+    assert wander_params(cfg.wander) == WanderCollectParams()
     assert cfg.base.constants.trans_counts_per_m == 84157.1
 
 

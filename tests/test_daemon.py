@@ -27,6 +27,7 @@ from b14d.config import ConfigError
 from b14d.notify import Notifier
 from b14d.runtime import Daemon
 from b14d.wire import Message, decode, topic_prefix
+from behaviors.base import BehaviorOutput
 from drivers.clock import ScaledClock
 from drivers.types import BumpState, IrScan, Observation, Odometry, SonarScan, VelocityCommand
 
@@ -153,10 +154,10 @@ async def test_faulty_behaviour_stops_robot_and_falls_back_to_idle(tmp_path: Pat
     class Broken:
         name = "broken"
 
-        def step(self, observation: Observation) -> tuple[VelocityCommand | None, list[object]]:
+        def step(self, observation: Observation) -> BehaviorOutput:
             if fault == "raises":
                 raise RuntimeError("oops")
-            return VelocityCommand(float("nan"), 0.0), []
+            return BehaviorOutput(VelocityCommand(float("nan"), 0.0))
 
     clock = ScaledClock(1.0)
     base = FakeBase(clock)
@@ -175,8 +176,8 @@ async def test_events_reach_sinks_and_extra_tasks_run(tmp_path: Path) -> None:
     class Emitter:
         name = "emit"
 
-        def step(self, observation: Observation) -> tuple[VelocityCommand | None, list[object]]:
-            return None, [("sample", observation.stamp_s)]
+        def step(self, observation: Observation) -> BehaviorOutput:
+            return BehaviorOutput(None, (("sample", observation.stamp_s),))
 
     clock = ScaledClock(1.0)
     daemon = Daemon(make_config(tmp_path, behavior={"initial": "emit"}), clock=clock, base=FakeBase(clock))

@@ -22,6 +22,7 @@ import zmq.asyncio
 from b14d.config import Config, parse_config
 from b14d.rpc import CommandError, CommandRegistry, Request
 from b14d.runtime import Daemon
+from behaviors.base import BehaviorOutput
 from drivers.clock import Clock, ScaledClock
 from drivers.types import Observation, Odometry, SonarScan, VelocityCommand
 
@@ -229,8 +230,8 @@ async def test_velocity_refused_while_an_autonomous_behaviour_drives(tmp_path: P
     class Wander:
         name = "wander"
 
-        def step(self, observation: Observation) -> tuple[VelocityCommand | None, list[object]]:
-            return VelocityCommand(0.3, 0.0), []
+        def step(self, observation: Observation) -> BehaviorOutput:
+            return BehaviorOutput(VelocityCommand(0.3, 0.0))
 
     clock = ScaledClock(1.0)
     base = FakeBase(clock)

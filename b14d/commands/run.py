@@ -101,6 +101,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 async def _serve(cfg: Config) -> None:
+    from b14d.collection import install as install_collection
+    from b14d.config import wander_params
+    from b14d.dataset import DatasetWriter
     from b14d.mapper import install_mapper
     from b14d.notify import Notifier
     from b14d.runtime import Daemon
@@ -109,7 +112,10 @@ async def _serve(cfg: Config) -> None:
     # The environment is read here, at start-up, and handed down (no module reads it on its own).
     daemon = Daemon(cfg, notifier=Notifier.from_env(os.environ))
     session = session_from_config(cfg)  # [record]: MCAP file and/or Foxglove WebSocket (raises ConfigError)
+    # [collect]: the wander_collect behaviour is always selectable; its runs go to the dataset when one is set.
+    writer = DatasetWriter(cfg.collect.dataset) if cfg.collect.dataset else None
     try:
+        install_collection(daemon, writer, wander_params(cfg.wander))
         if session is not None:
             session.attach(daemon)  # before the mapper, so it records every value the mapper integrates
         install_mapper(daemon, cfg, record=session.record if session is not None else None)
@@ -124,6 +130,8 @@ async def _serve(cfg: Config) -> None:
     finally:
         if session is not None:
             session.close()
+        if writer is not None:
+            writer.close()
 
 
 def _leaves(exc: BaseException) -> list[BaseException]:

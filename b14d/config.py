@@ -239,6 +239,10 @@ class CameraSection:
     url: str = setting("", "camera URL: v4l2:///dev/video0?width=320&height=240&fps=15, file://PATH, sim://; '' = none")
     vsonar_period_s: float = setting(0.1, "visual sonar is extracted from the latest frame this often", gt=0)
     stale_after_s: float = setting(1.0, "a camera with no new frame for this long is reported stale", gt=0)
+    image_hz: float = setting(0.0, "publish a downscaled JPEG of the camera on topic image this often; 0 = off",
+                              ge=0, le=30)
+    image_width_px: int = setting(160, "width of the image topic's JPEG (the height keeps the aspect)", ge=16,
+                                  le=1920)
 
 
 @dataclass(frozen=True)

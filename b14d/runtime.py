@@ -490,35 +490,48 @@ class Daemon:
 
     async def _camera_task(self, camera: Camera, executor: concurrent.futures.Executor,
                            params: VisualSonarParams) -> None:
+        from drivers.camera import encode_jpeg
         from drivers.vsonar import extract
 
         loop = asyncio.get_running_loop()
         last_seq = -1
+        cam_cfg = self.config.camera
+        image_period_s = 1.0 / cam_cfg.image_hz if cam_cfg.image_hz > 0 else math.inf
+        next_image_s = self.clock.now_s()
 
-        def work() -> VisualSonar | None:
+        def work(want_image: bool) -> tuple[VisualSonar | None, dict[str, Any] | None]:
             nonlocal last_seq
             frame = camera.latest()
             if frame is None or frame.seq == last_seq:
-                return None
+                return None, None
             last_seq = frame.seq
-            return extract(frame.image, params, stamp_s=frame.stamp_s)
+            image: dict[str, Any] | None = None
+            if want_image:  # the JPEG for remote viewers, encoded here, off the loop, like the extraction
+                data, width, height = encode_jpeg(frame.image, cam_cfg.image_width_px)
+                image = {"format": "jpeg", "width": width, "height": height, "data": data,
+                         "frame_seq": frame.seq, "frame_stamp_s": frame.stamp_s}
+            return extract(frame.image, params, stamp_s=frame.stamp_s), image
 
-        period_s = self.config.camera.vsonar_period_s
+        period_s = cam_cfg.vsonar_period_s
         next_s = self.clock.now_s()
         failures = 0
         while True:
+            want_image = self.clock.now_s() >= next_image_s
             try:
-                vs = await loop.run_in_executor(executor, work)
+                vs, image = await loop.run_in_executor(executor, work, want_image)
             except (ValueError, RuntimeError, OSError) as exc:  # cv2.error is an Exception subclass too
                 failures += 1
                 if failures == 1 or failures % 100 == 0:
                     log.warning("visual sonar failed (%d times): %s", failures, exc)
-                vs = None
+                vs, image = None, None
             if vs is not None:
                 self._vsonar = vs
                 for observer in self._observers:
                     observer(vs)
                 self.publish("vsonar", vsonar_payload(vs), vs.stamp_s)
+            if image is not None:
+                self.publish("image", image, vs.stamp_s if vs is not None else None)
+                next_image_s = max(next_image_s + image_period_s, self.clock.now_s())
             next_s = max(next_s + period_s, self.clock.now_s())
             await self.clock.sleep_until(next_s)
 

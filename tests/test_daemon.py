@@ -552,14 +552,20 @@ async def test_pty_peer_closing_disconnects_and_reconnects_on_the_same_path(tmp_
 @arun
 async def test_sim_camera_feeds_visual_sonar(tmp_path: Path) -> None:
     pytest.importorskip("drivers.sim.camera")
-    cfg = make_config(tmp_path, base={"url": "sim://bu-lab?speed=5&seed=1"}, camera={"url": "sim://"},
-                      zmq={"status_hz": 5.0})
+    cfg = make_config(tmp_path, base={"url": "sim://bu-lab?speed=5&seed=1"},
+                      camera={"url": "sim://", "image_hz": 2.0, "image_width_px": 80}, zmq={"status_hz": 5.0})
     daemon = Daemon(cfg)
     ctx = zmq.asyncio.Context()
     try:
         async with Running(daemon):
-            sub = await subscribe(ctx, cfg.zmq.pub, "vsonar", "status", "sonar")
-            got = await collect(sub, {"vsonar", "status", "sonar"}, timeout_s=30)
+            sub = await subscribe(ctx, cfg.zmq.pub, "vsonar", "status", "sonar", "image")
+            got = await collect(sub, {"vsonar", "status", "sonar", "image"}, timeout_s=30)
+            img = got["image"][-1].body
+            import cv2
+            import numpy as np
+
+            decoded = cv2.imdecode(np.frombuffer(img["data"], np.uint8), cv2.IMREAD_GRAYSCALE)
+            assert img["format"] == "jpeg" and decoded.shape == (img["height"], img["width"]) == (60, 80)
             vs = got["vsonar"][-1].body
             assert len(vs["heights"]) == 8 and all(0.0 <= h <= 1.0 for h in vs["heights"])
             assert len(vs["ranges_m"]) == 8

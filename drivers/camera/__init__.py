@@ -247,3 +247,22 @@ def open_camera(url: str, *, clock: Clock | None = None, world: World | None = N
 
 __all__ = ["KNOWN_SCHEMES", "Camera", "CameraState", "CameraStatus", "Frame", "PoseFn", "open_camera",
            "parse_query"]
+
+
+def encode_jpeg(image: npt.NDArray[np.uint8], width_px: int, quality: int = 70) -> tuple[bytes, int, int]:
+    """A downscaled JPEG of a gray frame for remote viewers: ``(data, width, height)``.
+
+    The height keeps the aspect ratio; a frame narrower than ``width_px`` is not enlarged. Raises
+    :class:`~drivers.errors.CameraError` if OpenCV cannot encode it.
+    """
+    import cv2
+
+    h, w = image.shape[:2]
+    small = image
+    if w > width_px:
+        height = max(1, round(h * width_px / w))
+        small = np.asarray(cv2.resize(image, (width_px, height), interpolation=cv2.INTER_AREA), dtype=np.uint8)
+    ok, buf = cv2.imencode(".jpg", small, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise CameraError(f"could not JPEG-encode a {w}x{h} frame")
+    return buf.tobytes(), int(small.shape[1]), int(small.shape[0])

@@ -23,9 +23,11 @@ status    ``state`` (base link: connecting / running / disconnected), ``battery_
           ``frames_ok``, ``bad_frames``, ``bad_checksum``, ``bad_length``, ``missing_end``, ``uptime_s``,
           ``behavior``, ``camera`` (nil without a camera, else a map with at least ``state``), ``stats``
 vsonar    ``heights``: 8 floats in [0, 1] left to right (1 = no edge), ``ranges_m``: 8 floats
-range     ``ranges_m``: 16 floats (virtual sensors; later issue)
-sample    a labelled training sample (later issue)
-grid      ``resolution_m, origin_m, width, height, encoding, data`` (later issue)
+image     ``format`` ("jpeg"), ``width``, ``height``, ``data`` (bytes): a downscaled camera frame (optional)
+range     ``ranges_m``: 16 floats, ``bearings_rad``, ``source``: the ARTMAP virtual sensors (b14d.mapper)
+sample    a labelled training sample: dataset columns + ``run_id``, ``index``, ``run_size`` (b14d.collection)
+collection  the collector's counters (b14d.collection)
+grid      ``resolution_m, origin_m, width, height, encoding, data``, ``source`` (b14d.mapper)
 ========  ======================================================================================
 
 This module is sans-IO: it builds and parses frames; :mod:`b14d.publisher` owns the socket.
@@ -65,7 +67,8 @@ __all__ = [
 ]
 
 SCHEMA_VERSION = 1
-TOPICS: tuple[str, ...] = ("odom", "sonar", "ir", "bump", "status", "vsonar", "range", "sample", "grid")
+TOPICS: tuple[str, ...] = ("odom", "sonar", "ir", "bump", "status", "vsonar", "image", "range", "sample",
+                           "collection", "grid")
 _RESERVED = frozenset({"v", "seq", "stamp_s"})
 
 

@@ -26,6 +26,7 @@ from typing import Any
 import zmq
 
 from b14d.wire import TopicEncoder
+from b14d.zmqsock import bind_with_options
 from drivers.clock import Clock
 
 __all__ = ["Publisher"]
@@ -75,16 +76,10 @@ class Publisher:
     def bind(self) -> str:
         """Bind the socket; returns the actual endpoint (port 0 / ``*`` resolved). Raises ``zmq.ZMQError``."""
         sock: zmq.Socket[bytes] = self._context.socket(zmq.PUB)
-        try:
-            sock.setsockopt(zmq.LINGER, self._linger_ms)
-            sock.setsockopt(zmq.SNDHWM, self._sndhwm)
-            sock.bind(self._requested)
-        except zmq.ZMQError:
-            sock.close(linger=0)
-            raise
+        self.endpoint = bind_with_options(
+            sock, self._requested, {zmq.LINGER: self._linger_ms, zmq.SNDHWM: self._sndhwm}
+        )
         self._socket = sock
-        last = sock.getsockopt(zmq.LAST_ENDPOINT)
-        self.endpoint = last.decode() if isinstance(last, bytes) and last else self._requested
         log.info("telemetry PUB bound at %s", self.endpoint)
         return self.endpoint
 

@@ -27,6 +27,7 @@ import zmq
 import zmq.asyncio
 
 from b14d.wire import WireError, packb, unpackb
+from b14d.zmqsock import bind_with_options
 
 __all__ = ["CommandError", "CommandRegistry", "Handler", "Request", "RpcServer"]
 
@@ -208,17 +209,11 @@ class RpcServer:
     def bind(self) -> str:
         """Bind the ROUTER; returns the actual endpoint. Raises ``zmq.ZMQError``."""
         sock = self._context.socket(zmq.ROUTER)
-        try:
-            sock.setsockopt(zmq.LINGER, self._linger_ms)
-            # Envelope frames are small; allow them on top of the body limit.
-            sock.setsockopt(zmq.MAXMSGSIZE, self._max_bytes + 1024)
-            sock.bind(self._requested)
-        except zmq.ZMQError:
-            sock.close(linger=0)
-            raise
+        # Envelope frames are small; allow them on top of the body limit.
+        self.endpoint = bind_with_options(
+            sock, self._requested, {zmq.LINGER: self._linger_ms, zmq.MAXMSGSIZE: self._max_bytes + 1024}
+        )
         self._socket = sock
-        last = sock.getsockopt(zmq.LAST_ENDPOINT)
-        self.endpoint = last.decode() if isinstance(last, bytes) and last else self._requested
         log.info("command ROUTER bound at %s", self.endpoint)
         return self.endpoint
 

@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 import tty
+from collections.abc import Callable
 from pathlib import Path
 
 import msgpack
@@ -66,11 +67,17 @@ def _stop(proc: subprocess.Popen[bytes]) -> tuple[int, float]:
     return status, time.monotonic() - t0
 
 
-async def _wait_running(ctx: zmq.asyncio.Context, pub: str, timeout_s: float = 60.0) -> None:
+def _subscriber(ctx: zmq.asyncio.Context, pub: str, prefix: bytes) -> zmq.asyncio.Socket:
+    """A SUB socket (no linger) connected to ``pub``, taking the topics that start with ``prefix``."""
     sub = ctx.socket(zmq.SUB)
     sub.setsockopt(zmq.LINGER, 0)
-    sub.setsockopt(zmq.SUBSCRIBE, b"status ")
+    sub.setsockopt(zmq.SUBSCRIBE, prefix)
     sub.connect(pub)
+    return sub
+
+
+async def _wait_running(ctx: zmq.asyncio.Context, pub: str, timeout_s: float = 60.0) -> None:
+    sub = _subscriber(ctx, pub, b"status ")
     try:
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
@@ -89,28 +96,37 @@ async def _drain(sub: zmq.asyncio.Socket) -> None:
         await sub.recv()
 
 
+async def _sample(
+    sub: zmq.asyncio.Socket, pid: int, on_message: Callable[[bytes], None]
+) -> tuple[float, float, float]:
+    """Receive from ``sub`` for ``MEASURE_S``, handing each message to ``on_message`` as it arrives, while
+    sampling the daemon ``pid``; returns ``(elapsed_s, CPU share of one core, RSS peak MB)``."""
+    cpu0, t0 = _cpu_s(pid), time.monotonic()
+    rss_peak = 0.0
+    while time.monotonic() - t0 < MEASURE_S:
+        if await sub.poll(100):
+            on_message(await sub.recv())
+        rss_peak = max(rss_peak, _rss_mb(pid))
+    elapsed = time.monotonic() - t0
+    return elapsed, (_cpu_s(pid) - cpu0) / elapsed, rss_peak
+
+
 async def _measure_default() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         proc, pub, _ = _start([], tmp)
         ctx = zmq.asyncio.Context()
         try:
             await _wait_running(ctx, pub)
-            sub = ctx.socket(zmq.SUB)
-            sub.setsockopt(zmq.LINGER, 0)
-            sub.setsockopt(zmq.SUBSCRIBE, b"")
-            sub.connect(pub)
+            sub = _subscriber(ctx, pub, b"")
             await asyncio.sleep(WARMUP_S)
             await _drain(sub)
             counts: dict[str, int] = {}
-            cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
-            rss_peak = 0.0
-            while time.monotonic() - t0 < MEASURE_S:
-                if await sub.poll(100):
-                    topic = (await sub.recv()).partition(b" ")[0].decode()
-                    counts[topic] = counts.get(topic, 0) + 1
-                rss_peak = max(rss_peak, _rss_mb(proc.pid))
-            elapsed = time.monotonic() - t0
-            cpu = (_cpu_s(proc.pid) - cpu0) / elapsed
+
+            def count(msg: bytes) -> None:
+                topic = msg.partition(b" ")[0].decode()
+                counts[topic] = counts.get(topic, 0) + 1
+
+            elapsed, cpu, rss_peak = await _sample(sub, proc.pid, count)
             sub.close()
         finally:
             status, stop_s = _stop(proc)
@@ -188,24 +204,17 @@ async def _measure_pty_latency(odom_hz: float | None) -> None:
         latencies: list[float] = []
         try:
             await _wait_running(ctx, pub)
-            sub = ctx.socket(zmq.SUB)
-            sub.setsockopt(zmq.LINGER, 0)
-            sub.setsockopt(zmq.SUBSCRIBE, b"odom ")
-            sub.connect(pub)
+            sub = _subscriber(ctx, pub, b"odom ")
             await asyncio.sleep(WARMUP_S)
             await _drain(sub)
-            cpu0, t0 = _cpu_s(proc.pid), time.monotonic()
-            rss_peak = 0.0
-            while time.monotonic() - t0 < MEASURE_S:
-                if await sub.poll(100):
-                    await sub.recv()
-                    now = time.monotonic()
-                    before = [t for t in fw.report_times[-20:] if t <= now]
-                    if before:
-                        latencies.append(now - before[-1])
-                rss_peak = max(rss_peak, _rss_mb(proc.pid))
-            elapsed = time.monotonic() - t0
-            cpu = (_cpu_s(proc.pid) - cpu0) / elapsed
+
+            def latency(_msg: bytes) -> None:
+                now = time.monotonic()
+                before = [t for t in fw.report_times[-20:] if t <= now]
+                if before:
+                    latencies.append(now - before[-1])
+
+            elapsed, cpu, rss_peak = await _sample(sub, proc.pid, latency)
             sub.close()
         finally:
             status, stop_s = _stop(proc)

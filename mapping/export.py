@@ -32,6 +32,7 @@ import struct
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TypedDict, Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -345,23 +346,25 @@ def render_map(
     return rgb
 
 
-def write_png(
-    path: str | Path,
-    grid: OccupancyGrid,
-    *,
-    path_xy: npt.ArrayLike | None = None,
-    robot_pose: tuple[float, float, float] | None = None,
-    robot_radius_m: float = 0.178,
-    truth_segments: npt.ArrayLike | None = None,
-    truth_circles: npt.ArrayLike | None = None,
-    scale: int = 1,
-) -> Path:
-    """Render ``grid`` with :func:`render_map` (same arguments) and write it as a PNG; return the path."""
+class RenderOptions(TypedDict, total=False):
+    """The keyword arguments of :func:`render_map` (meaning and defaults there), for functions that pass
+    them on unchanged, so the defaults are stated once."""
+
+    path_xy: npt.ArrayLike | None
+    robot_pose: tuple[float, float, float] | None
+    robot_radius_m: float
+    truth_segments: npt.ArrayLike | None
+    truth_circles: npt.ArrayLike | None
+    scale: int
+    path_color: Color
+    robot_color: Color
+    truth_color: Color
+
+
+def write_png(path: str | Path, grid: OccupancyGrid, **options: Unpack[RenderOptions]) -> Path:
+    """Render ``grid`` with :func:`render_map` (same keyword arguments) and write it as a PNG; return the path."""
     out = Path(path)
     out.parent.mkdir(parents=True, exist_ok=True)
-    rgb = render_map(
-        grid, path_xy=path_xy, robot_pose=robot_pose, robot_radius_m=robot_radius_m,
-        truth_segments=truth_segments, truth_circles=truth_circles, scale=scale,
-    )
+    rgb = render_map(grid, **options)
     out.write_bytes(encode_png(rgb))
     return out

@@ -129,6 +129,30 @@ def _spans(  # noqa: PLR0917
     return dy, c0, c1, f0, f1
 
 
+@numba.njit(cache=True, inline="always")
+def _beam(  # noqa: PLR0917
+    r: float, bearing: float, px: float, py: float, ptheta: float, ring_r: float, max_range: float,
+    half_width: float, thick: float,
+) -> tuple[float, float, float, float, float, float, float, float, float, float, bool]:
+    """Sensor position, beam edges, reach, free end, beam axis and hit flag of one reading (both ring kernels).
+
+    ``reach``/``free_end`` are ``r ± thick`` for a hit (``r < max_range``), ``max_range`` for a miss.
+    """
+    ang = ptheta + bearing
+    ux = math.cos(ang)
+    uy = math.sin(ang)
+    sx = px + ring_r * ux
+    sy = py + ring_r * uy
+    e1x = math.cos(ang + half_width)
+    e1y = math.sin(ang + half_width)
+    e2x = math.cos(ang - half_width)
+    e2y = math.sin(ang - half_width)
+    hit = r < max_range
+    reach = r + thick if hit else max_range
+    free_end = r - thick if hit else max_range
+    return sx, sy, e1x, e1y, e2x, e2y, reach, free_end, ux, uy, hit
+
+
 # Fast-math without "nnan"/"ninf": the NaN test on each reading must survive.
 @numba.njit(cache=True, fastmath={"nsz", "arcp", "contract", "afn", "reassoc"})
 def paint_gaussian_ring(  # noqa: PLR0917
@@ -167,24 +191,10 @@ def paint_gaussian_ring(  # noqa: PLR0917
         r = ranges[i]
         if not r > 0.0:  # NaN or non-positive: no reading
             continue
-        ang = ptheta + bearings[i]
-        ux = math.cos(ang)
-        uy = math.sin(ang)
-        e1x = math.cos(ang + half_width)
-        e1y = math.sin(ang + half_width)
-        e2x = math.cos(ang - half_width)
-        e2y = math.sin(ang - half_width)
-        sx = px + ring_r * ux
-        sy = py + ring_r * uy
-        hit = r < max_range
-        if hit:
-            reach = r + thick
-            free_end = r - thick
-            free_len = r
-        else:
-            reach = max_range
-            free_end = max_range
-            free_len = max_range
+        sx, sy, e1x, e1y, e2x, e2y, reach, free_end, ux, uy, hit = _beam(
+            r, bearings[i], px, py, ptheta, ring_r, max_range, half_width, thick
+        )
+        free_len = r if hit else max_range
         u2_scale = np.float32(n_rad / (free_len * free_len))
         r0, r1 = _row_bounds(sy, reach, oy, res, rows)
         for row in range(r0, r1 + 1):
@@ -233,27 +243,6 @@ def paint_gaussian_ring(  # noqa: PLR0917
 def half_tanh_table(l_min: float, l_max: float) -> npt.NDArray[np.float64]:
     """``tanh(l / 2)`` at ``TABLE_SIZE`` evenly spaced ``l`` from ``l_min`` to ``l_max`` (both included)."""
     return np.tanh(0.5 * np.linspace(l_min, l_max, TABLE_SIZE))
-
-
-@numba.njit(cache=True, inline="always")
-def _beam(  # noqa: PLR0917
-    r: float, bearing: float, px: float, py: float, ptheta: float, ring_r: float, max_range: float,
-    half_width: float, thick: float,
-) -> tuple[float, float, float, float, float, float, float, float, float, float, bool]:
-    """Sensor position, beam axis, edges, reach and free end of one reading."""
-    ang = ptheta + bearing
-    ux = math.cos(ang)
-    uy = math.sin(ang)
-    sx = px + ring_r * ux
-    sy = py + ring_r * uy
-    e1x = math.cos(ang + half_width)
-    e1y = math.sin(ang + half_width)
-    e2x = math.cos(ang - half_width)
-    e2y = math.sin(ang - half_width)
-    hit = r < max_range
-    reach = r + thick if hit else max_range
-    free_end = r - thick if hit else max_range
-    return sx, sy, e1x, e1y, e2x, e2y, reach, free_end, ux, uy, hit
 
 
 @numba.njit(cache=True)

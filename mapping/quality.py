@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypedDict, Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -111,20 +112,20 @@ def _ratio(num: int, den: int) -> float:
     return num / den if den else math.nan
 
 
+class ScoreOptions(TypedDict, total=False):
+    """The keyword arguments of :func:`score_cells` (meaning and defaults there), for functions that pass
+    them on unchanged, so the defaults are stated once."""
+
+    tolerance_cells: int
+    occupied_above: float
+    free_below: float
+
+
 def map_quality(
-    grid: OccupancyGrid,
-    segments: npt.ArrayLike,
-    circles: npt.ArrayLike | None = None,
-    *,
-    tolerance_cells: int = 1,
-    occupied_above: float = 0.0,
-    free_below: float = 0.0,
+    grid: OccupancyGrid, segments: npt.ArrayLike, circles: npt.ArrayLike | None = None, **options: Unpack[ScoreOptions]
 ) -> MapQuality:
     """Score ``grid`` against the truth (module docstring); see :func:`score_cells` for the arguments."""
-    return score_cells(
-        grid.values, grid.observed, grid.origin_m, grid.resolution_m, segments, circles,
-        tolerance_cells=tolerance_cells, occupied_above=occupied_above, free_below=free_below,
-    )
+    return score_cells(grid.values, grid.observed, grid.origin_m, grid.resolution_m, segments, circles, **options)
 
 
 def score_cells(  # noqa: PLR0917

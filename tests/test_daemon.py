@@ -20,28 +20,19 @@ import numpy as np
 import pytest
 import zmq
 import zmq.asyncio
-from test_rpc import FakeBase, Running, arun, make_config, req_socket, request
+from zmqtools import FakeBase, Running, arun, fake_daemon, make_config, req_socket, request, subscribe, zmq_context
 
 from b14d.cli import main as cli_main
 from b14d.config import ConfigError
 from b14d.notify import Notifier
 from b14d.runtime import Daemon
-from b14d.wire import Message, decode, topic_prefix
+from b14d.wire import Message, decode
 from behaviors.base import BehaviorOutput
 from drivers.clock import ScaledClock
 from drivers.types import BumpState, IrScan, Observation, Odometry, SonarScan, VelocityCommand
 
 REPO = Path(__file__).resolve().parent.parent
 B14D = [sys.executable, "-m", "b14d.cli"]
-
-
-async def subscribe(ctx: zmq.asyncio.Context, endpoint: str, *topics: str) -> zmq.asyncio.Socket:
-    sub = ctx.socket(zmq.SUB)
-    sub.setsockopt(zmq.LINGER, 0)
-    for t in topics:
-        sub.setsockopt(zmq.SUBSCRIBE, topic_prefix(t))
-    sub.connect(endpoint)
-    return sub
 
 
 async def collect(sub: zmq.asyncio.Socket, until: set[str], timeout_s: float = 10.0) -> dict[str, list[Message]]:
@@ -69,8 +60,7 @@ async def test_telemetry_status_and_notify_order(tmp_path: Path) -> None:
     base = FakeBase(clock)
     notifier = Notifier(notify_path, watchdog_interval_s=0.3)
     daemon = Daemon(make_config(tmp_path, zmq={"status_hz": 5.0}), clock=clock, base=base, notifier=notifier)
-    ctx = zmq.asyncio.Context()
-    try:
+    with zmq_context() as ctx:
         async with Running(daemon):
             sub = await subscribe(ctx, daemon.config.zmq.pub, "odom", "status", "sonar", "ir", "bump")
             now = clock.now_s()
@@ -91,8 +81,6 @@ async def test_telemetry_status_and_notify_order(tmp_path: Path) -> None:
             assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
             await asyncio.sleep(0.4)  # at least one more watchdog interval
             sub.close()
-    finally:
-        ctx.destroy(linger=0)
     nsock.settimeout(0.5)
     datagrams: list[str] = []
     with contextlib.suppress(TimeoutError):
@@ -109,18 +97,14 @@ async def test_telemetry_status_and_notify_order(tmp_path: Path) -> None:
 @arun
 async def test_teleop_holds_then_expires(tmp_path: Path) -> None:
     clock = ScaledClock(10.0)  # 10x: a 1 s ttl passes in 0.1 s
-    base = FakeBase(clock)
-    daemon = Daemon(make_config(tmp_path), clock=clock, base=base)
-    ctx = zmq.asyncio.Context()
-    try:
+    daemon, base = fake_daemon(tmp_path, clock)
+    with zmq_context() as ctx:
         async with Running(daemon):
             await asyncio.wait_for(daemon.ready.wait(), 5)
             sock = req_socket(ctx, daemon.config.zmq.rpc)
             assert (await request(sock, {"cmd": "velocity", "v_mps": 0.25, "ttl_s": 1.0}))["ok"]
             await clock.sleep(2.0)
             sock.close()
-    finally:
-        ctx.destroy(linger=0)
     moving = [c for c in base.commands if c[0] == 0.25]
     # The RPC itself, then the control loop re-issuing every 0.1 s with the short behaviour ttl, for ~1 s.
     assert 5 <= len(moving) <= 13
@@ -136,16 +120,13 @@ async def test_camera_failure_is_reported_and_sonar_keeps_publishing(tmp_path: P
     base = FakeBase(clock)
     cfg = make_config(tmp_path, camera={"url": f"file://{tmp_path}/no-such-clip.mp4"})
     daemon = Daemon(cfg, clock=clock, base=base)
-    ctx = zmq.asyncio.Context()
-    try:
+    with zmq_context() as ctx:
         async with Running(daemon):
             sub = await subscribe(ctx, cfg.zmq.pub, "odom", "status")
             got = await collect(sub, {"odom", "status"})
             camera = got["status"][-1].body["camera"]
             assert camera["state"] == "failed" and "no-such-clip" in str(camera)
             sub.close()
-    finally:
-        ctx.destroy(linger=0)
 
 
 @pytest.mark.parametrize("fault", ["raises", "nan"])
@@ -160,8 +141,7 @@ async def test_faulty_behaviour_stops_robot_and_falls_back_to_idle(tmp_path: Pat
             return BehaviorOutput(VelocityCommand(float("nan"), 0.0))
 
     clock = ScaledClock(1.0)
-    base = FakeBase(clock)
-    daemon = Daemon(make_config(tmp_path, behavior={"initial": "broken"}), clock=clock, base=base)
+    daemon, base = fake_daemon(tmp_path, clock, behavior={"initial": "broken"})
     daemon.add_behavior(Broken())
     async with Running(daemon):
         for _ in range(100):
@@ -264,8 +244,7 @@ needs_sim = pytest.mark.skipif(not _sim_available(), reason="base driver or simu
 async def test_in_process_sim_publishes_and_velocity_moves_the_robot(tmp_path: Path) -> None:
     cfg = make_config(tmp_path, base={"url": "sim://bu-lab?speed=10&seed=3"}, zmq={"status_hz": 2.0})
     daemon = Daemon(cfg)
-    ctx = zmq.asyncio.Context()
-    try:
+    with zmq_context() as ctx:
         async with Running(daemon):
             sub = await subscribe(ctx, cfg.zmq.pub, "odom", "sonar", "status", "ir")
             await asyncio.wait_for(daemon.ready.wait(), 20)
@@ -288,8 +267,6 @@ async def test_in_process_sim_publishes_and_velocity_moves_the_robot(tmp_path: P
             assert odom is not None and abs(math.hypot(odom.odom.x_m, odom.odom.y_m) - moved) < 0.05
             sock.close()
             sub.close()
-    finally:
-        ctx.destroy(linger=0)
 
 
 class _RecordingFirmware:
@@ -555,8 +532,7 @@ async def test_sim_camera_feeds_visual_sonar(tmp_path: Path) -> None:
     cfg = make_config(tmp_path, base={"url": "sim://bu-lab?speed=5&seed=1"},
                       camera={"url": "sim://", "image_hz": 2.0, "image_width_px": 80}, zmq={"status_hz": 5.0})
     daemon = Daemon(cfg)
-    ctx = zmq.asyncio.Context()
-    try:
+    with zmq_context() as ctx:
         async with Running(daemon):
             sub = await subscribe(ctx, cfg.zmq.pub, "vsonar", "status", "sonar", "image")
             got = await collect(sub, {"vsonar", "status", "sonar", "image"}, timeout_s=30)
@@ -574,8 +550,6 @@ async def test_sim_camera_feeds_visual_sonar(tmp_path: Path) -> None:
             obs = daemon.observation()
             assert obs is not None and obs.vsonar is not None
             sub.close()
-    finally:
-        ctx.destroy(linger=0)
 
 
 @needs_sim

@@ -4,11 +4,8 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import functools
 import json
-from collections.abc import Callable, Coroutine
 from pathlib import Path
-from typing import Any
 
 import msgpack
 import numpy as np
@@ -17,6 +14,7 @@ import zmq
 import zmq.asyncio
 from hypothesis import given
 from hypothesis import strategies as st
+from zmqtools import arun, subscribe
 
 from b14d.commands.tap import format_message, jsonable
 from b14d.commands.tap import run as tap_run
@@ -32,19 +30,6 @@ from b14d.wire import (
 )
 from drivers.clock import ScaledClock
 from drivers.types import BumpState, IrScan, Odometry, SonarScan, VisualSonar
-
-ASYNC_TEST_TIMEOUT_S = 90.0
-
-
-def arun(fn: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
-    """Run an async test body in a fresh event loop (no asyncio plugin is installed)."""
-
-    @functools.wraps(fn)
-    def wrapper(*args: Any, **kwargs: Any) -> None:
-        # A bound well inside pytest-timeout's, so a hang fails with the traceback of the stuck await.
-        asyncio.run(asyncio.wait_for(fn(*args, **kwargs), ASYNC_TEST_TIMEOUT_S))
-
-    return wrapper
 
 
 def test_frame_layout_is_topic_space_msgpack() -> None:
@@ -134,15 +119,6 @@ def test_tap_formats_json_lines() -> None:
     assert jsonable([b"", 1]) == [{"bytes": 0}, 1]
 
 
-async def _subscriber(ctx: zmq.asyncio.Context, endpoint: str, *topics: str) -> zmq.asyncio.Socket:
-    sub = ctx.socket(zmq.SUB)
-    sub.setsockopt(zmq.LINGER, 0)
-    for t in topics:
-        sub.setsockopt(zmq.SUBSCRIBE, topic_prefix(t))
-    sub.connect(endpoint)
-    return sub
-
-
 async def _wait_connected(pub: Publisher, sub: zmq.asyncio.Socket, topic: str) -> None:
     """PUB/SUB joins late: publish probes until one arrives (then drain)."""
     for _ in range(200):
@@ -160,7 +136,7 @@ async def test_publisher_sends_single_frames(tmp_path: Path) -> None:
     clock = ScaledClock(1.0)
     pub = Publisher(ctx, f"ipc://{tmp_path}/pub", clock)
     endpoint = pub.bind()
-    sub = await _subscriber(ctx, endpoint, "odom")
+    sub = await subscribe(ctx, endpoint, "odom")
     try:
         await _wait_connected(pub, sub, "odom")
         pub.publish("odom", {"x_m": 1.0}, stamp_s=12.5)
@@ -185,7 +161,7 @@ async def test_rate_limit_latest_wins(tmp_path: Path, burst: int) -> None:
     pub = Publisher(ctx, "tcp://127.0.0.1:0", clock, rates_hz={"odom": 5.0}, burst=burst)
     endpoint = pub.bind()
     assert not endpoint.endswith(":0")
-    sub = await _subscriber(ctx, endpoint, "odom")
+    sub = await subscribe(ctx, endpoint, "odom")
     runner = asyncio.create_task(pub.run(), name="publish")
     try:
         await _wait_connected(pub, sub, "odom")

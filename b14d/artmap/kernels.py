@@ -60,11 +60,15 @@ I64 = npt.NDArray[np.int64]
 _Fn = TypeVar("_Fn", bound=Callable[..., Any])
 
 
-def _jit(fast: bool = True, *, test: bool = False) -> Callable[[_Fn], _Fn]:
-    """``numba.njit(cache=True)``, typed for mypy (numba ships no stubs)."""
+def _jit(fast: bool = True, *, test: bool = False, inline: bool = False) -> Callable[[_Fn], _Fn]:
+    """``numba.njit(cache=True)``, typed for mypy (numba ships no stubs); ``inline`` inlines it at numba IR
+    level into every jitted caller (so constant arguments propagate into its loops)."""
     flags: set[str] | bool = (_FASTMATH_TEST if test else _FASTMATH) if fast else False
     # error_model="numpy": no ZeroDivisionError check per division, which would stop vectorisation
-    return cast(Callable[[_Fn], _Fn], nb.njit(cache=True, fastmath=flags, error_model="numpy"))
+    return cast(
+        Callable[[_Fn], _Fn],
+        nb.njit(cache=True, fastmath=flags, error_model="numpy", inline="always" if inline else "never"),
+    )
 
 
 @_jit()
@@ -317,6 +321,23 @@ def _winner_class(d: F64, orig: I64, seg: I64, out_row: F64) -> None:  # pragma:
         out_row[c] = 1.0 if seg[c] <= best < seg[c + 1] else 0.0
 
 
+@_jit(test=True, inline=True)
+def _segment_sum_inv_pow2k(  # noqa: PLR0917
+    d: F64, weight: F64, a: int, b: int, d_limit: float, squarings: int
+) -> float:
+    """``Σ_{a <= j < b, d_j < d_limit} weight_j·(1 / d_j)^p`` for ``p = 2^(squarings + 1)``, by repeated squaring.
+
+    Inlined into :func:`_cam_class_sums` with a literal ``squarings``, so the squaring loop unrolls away.
+    """
+    sc = 0.0
+    for j in range(a, b):
+        t = 1.0 / d[j]
+        for _ in range(squarings):
+            t = t * t
+        sc += weight[j] * t * t if d[j] < d_limit else 0.0
+    return sc
+
+
 @_jit(test=True)
 def _cam_class_sums(  # noqa: PLR0917
     d: F64, weight: F64, seg: I64, d_limit: float, power: float, out_row: F64
@@ -333,28 +354,15 @@ def _cam_class_sums(  # noqa: PLR0917
         if power == 1.0:
             for j in range(a, b):
                 sc += weight[j] / d[j] if d[j] < d_limit else 0.0
+        # The constant squaring counts reach the inlined helper, so each loop is unrolled and vectorised.
         elif power == 2.0:
-            for j in range(a, b):
-                t = 1.0 / d[j]
-                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+            sc = _segment_sum_inv_pow2k(d, weight, a, b, d_limit, 0)
         elif power == 4.0:
-            for j in range(a, b):
-                t = 1.0 / d[j]
-                t = t * t
-                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+            sc = _segment_sum_inv_pow2k(d, weight, a, b, d_limit, 1)
         elif power == 8.0:
-            for j in range(a, b):
-                t = 1.0 / d[j]
-                t = t * t
-                t = t * t
-                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+            sc = _segment_sum_inv_pow2k(d, weight, a, b, d_limit, 2)
         elif power == 16.0:
-            for j in range(a, b):
-                t = 1.0 / d[j]
-                t = t * t
-                t = t * t
-                t = t * t
-                sc += weight[j] * t * t if d[j] < d_limit else 0.0
+            sc = _segment_sum_inv_pow2k(d, weight, a, b, d_limit, 3)
         else:
             for j in range(a, b):
                 sc += weight[j] * (1.0 / d[j]) ** power if d[j] < d_limit else 0.0

@@ -51,6 +51,23 @@ def pack_world(world: World) -> PackedWorld:
     )
 
 
+@njit(cache=True, inline="always")
+def _ray_line(  # noqa: PLR0917 - numba kernel: flat positional arguments
+    ox: float, oy: float, dx: float, dy: float, x0: float, y0: float, ex: float, ey: float
+) -> tuple[float, float]:  # pragma: no cover - compiled
+    """Where the ray ``o + t d`` crosses the line ``p0 + u e``: ``(t, u)``; ``(inf, -1)`` if they are parallel.
+
+    The caller decides which ``t`` and ``u`` count (a segment is ``0 <= u <= 1``); ``t = inf`` with ``u = -1``
+    fails every such test, so a parallel line is simply never hit.
+    """
+    den = dx * ey - dy * ex
+    if den == 0.0:
+        return math.inf, -1.0
+    wx = x0 - ox
+    wy = y0 - oy
+    return (wx * ey - wy * ex) / den, (wx * dy - wy * dx) / den
+
+
 @njit(cache=True)
 def cast_ray(  # noqa: PLR0917 - numba kernel: flat positional arguments
     ox: float,
@@ -76,13 +93,8 @@ def cast_ray(  # noqa: PLR0917 - numba kernel: flat positional arguments
         y0 = segs[i, 1]
         ex = segs[i, 2] - x0
         ey = segs[i, 3] - y0
-        den = dx * ey - dy * ex
-        if den == 0.0:
-            continue  # parallel: a grazing ray sees no echo from this segment
-        wx = x0 - ox
-        wy = y0 - oy
-        t = (wx * ey - wy * ex) / den
-        u = (wx * dy - wy * dx) / den
+        # parallel: a grazing ray sees no echo from this segment (t = inf is never taken)
+        t, u = _ray_line(ox, oy, dx, dy, x0, y0, ex, ey)
         if t > t_min and t <= t_max and t < best_t and 0.0 <= u <= 1.0:
             best_t = t
             L = math.sqrt(ex * ex + ey * ey)
@@ -303,14 +315,8 @@ def sweep_disk(  # noqa: PLR0917 - numba kernel: flat positional arguments
             continue
         nx = -ey / L * radius
         ny = ex / L * radius
-        den = dx * ey - dy * ex
-        if den == 0.0:
-            continue
         for s in (-1.0, 1.0):
-            wx = x0 + s * nx - px
-            wy = y0 + s * ny - py
-            t = (wx * ey - wy * ex) / den
-            u = (wx * dy - wy * dx) / den
+            t, u = _ray_line(px, py, dx, dy, x0 + s * nx, y0 + s * ny, ex, ey)
             if t >= 0.0 and 0.0 <= u <= 1.0 and t < best:
                 best = t
     for j in range(cyls.shape[0]):

@@ -93,13 +93,19 @@ def bumper_bits(contact_angles_rad: npt.NDArray[np.float64], half_arc_deg: float
     rear = 0
     for a in contact_angles_rad:
         deg = math.degrees(math.remainder(float(a), 2.0 * math.pi))
-        for k, centre in enumerate(FRONT_BUMPER_DEG):
-            if abs(_wrap_deg(deg - centre)) < 22.5 + half_arc_deg:
-                front |= 1 << k
-        for k, centre in enumerate(REAR_BUMPER_DEG):
-            if abs(_wrap_deg(deg - centre)) < 22.5 + half_arc_deg:
-                rear |= 1 << k
+        front |= _panel_bits(deg, FRONT_BUMPER_DEG, half_arc_deg)
+        rear |= _panel_bits(deg, REAR_BUMPER_DEG, half_arc_deg)
     return front, rear
+
+
+def _panel_bits(deg: float, centres_deg: tuple[float, ...], half_arc_deg: float) -> int:
+    """Bit mask of one panel's 45-degree sectors (bit k centred at ``centres_deg[k]``) that a contact at
+    ``deg`` presses, its deflection spreading ``+-half_arc_deg``."""
+    bits = 0
+    for k, centre in enumerate(centres_deg):
+        if abs(_wrap_deg(deg - centre)) < 22.5 + half_arc_deg:
+            bits |= 1 << k
+    return bits
 
 
 def _wrap_deg(d: float) -> float:

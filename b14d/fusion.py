@@ -8,6 +8,14 @@ median of their continuous ranges (or summed class scores).
 
 :class:`OnlineFusion` learns online from the labelled samples of the collection behaviour
 (``partial_fit``) and reports when enough samples have been learnt to trust the virtual sensors.
+
+Confidence (:meth:`VirtualSensors.predict_with_sigma`): besides the range, each virtual reading gets a predictive
+spread ``sigma_m`` — the standard deviation of the five voters' combined range distribution, i.e.
+``sqrt(mean over voters of the within-voter variance of the bin centres under its class scores + the variance
+of the voters' ranges between them)``. Measured on the simulator (the bench_maplive 2.25 m run, five voters
+trained on 10,000 collected samples): the readings in the lower half of ``sigma_m`` have a median error of
+4.4 cm, all readings 6.1 cm; the spread is largest at 1-3 m, where the 3.5 x 2 m training room gives few labels. The
+mapper can paint only confident readings (:class:`b14d.mapper.MapperParams` ``virtual_max_sigma_m``; demo, bench).
 """
 
 from __future__ import annotations
@@ -88,6 +96,28 @@ class VirtualSensors:
         x = sonar_windows(ring_ranges_m, self.max_range_m)
         return np.asarray(self.model.predict_range(x, self.bins.centres_m), dtype=np.float64)
 
+    def predict_with_sigma(
+        self, ring_ranges_m: npt.ArrayLike
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """The sixteen virtual ranges (as :meth:`predict`) and their predictive spreads ``sigma_m`` (module doc).
+
+        One pass through the voters: ranges identical to :meth:`predict` for every ``combine``.
+        """
+        x = sonar_windows(ring_ranges_m, self.max_range_m)
+        scores = self.model.voter_scores(x)  # (V, 16, C)
+        centres = self.bins.centres_m[np.asarray(self.model.classes_, dtype=np.int64)]
+        per_voter = scores @ centres  # (V, 16): each voter's score-weighted mean range
+        within = (scores * (centres[None, None, :] - per_voter[..., None]) ** 2).sum(axis=2)  # (V, 16)
+        sigma = np.sqrt(within.mean(axis=0) + per_voter.var(axis=0))
+        combine = self.model.combine
+        if combine == "scores":
+            ranges = scores.sum(axis=0) @ centres / scores.shape[0]
+        elif combine == "median":
+            ranges = np.median(per_voter, axis=0)
+        else:
+            ranges = per_voter.mean(axis=0)
+        return np.asarray(ranges, dtype=np.float64), np.asarray(sigma, dtype=np.float64)
+
 
 class OnlineFusion:
     """Learns the frontal sonar network online and serves virtual sensors once trained enough."""
@@ -104,7 +134,7 @@ class OnlineFusion:
     def ready(self) -> bool:
         return self.samples_learnt >= self.params.min_samples
 
-    def learn(self, frontal_sonar_m: Sequence[Sequence[float]], d_m: Sequence[float]) -> None:
+    def learn(self, frontal_sonar_m: npt.ArrayLike | Sequence[Sequence[float]], d_m: npt.ArrayLike) -> None:
         """One-shot learning of labelled samples: rows of S1…S8 (metres) and their distances."""
         s = np.asarray(frontal_sonar_m, dtype=np.float64)
         if s.ndim != 2 or s.shape[1] != 8:

@@ -11,7 +11,16 @@ Three layers, so that the live daemon and the offline replay (``b14d map``) run 
   :func:`drivers.geometry.ring_bearings_rad` from the 0.18 m ring) and ``fused`` (the 16 virtual sensors of
   :class:`b14d.fusion.VirtualSensors`, painted when one of the two sonars at the centre of the sensor's
   window is fresh, so both grids see comparable numbers of readings). A virtual range at or beyond the last
-  distance bin means "nothing within the network's reach": free space out to there, no obstacle.
+  distance bin means "nothing within the network's reach": free space out to there, no obstacle. The fused
+  grid has its own sensor model (:meth:`MapperParams.virtual_sensor_model`) because a virtual sensor is not a
+  sonar: it is an estimate of the range *along its axis* (trained on walls straight ahead), so its beam is
+  narrow (±5.7° instead of the transducer's ±15° lobe; the 11° gaps between neighbouring beams fill in as the
+  robot moves and turns) and its obstacle thin (radial σ 3 cm instead of 5 cm, which paints ±10 cm, four
+  cells: the confident readings err by a few centimetres and a thin mark lets the neighbours' free space
+  correct them). With ``virtual_max_sigma_m`` set (``VIRTUAL_MAX_SIGMA_M``), readings whose predictive spread
+  (:meth:`b14d.fusion.VirtualSensors.predict_with_sigma`) exceeds it are not painted: mostly the 1-3 m readings
+  the small training room hardly covers (bench_maplive, whole wander, 10,000-sample model: median error 0.18 m
+  at 1-2 m and 0.80 m at 2-3 m true range, against 0.08 m under 1 m).
 * :class:`Mapper` — the daemon component (observer + event sink + tasks + RPC commands): decisions in the loop
   thread, painting, learning and file writing in ONE worker thread (a single-thread executor keeps them in
   order and off the event loop), publication in the loop thread.
@@ -47,12 +56,13 @@ from b14d.fusion import VIRTUAL_BEARINGS_RAD, WINDOWS, OnlineFusion, VirtualSens
 from drivers.clock import Clock
 from drivers.geometry import B14_RING_RADIUS_M, N_SONARS, ring_bearings_rad, ring_to_dataset_order, wrap_angle_rad
 from drivers.types import Odometry, SonarScan
-from mapping import DriftCorrector, OccupancyGrid, save_map, write_png
+from mapping import DriftCorrector, GaussianSensorModel, OccupancyGrid, save_map, write_png
 
 if TYPE_CHECKING:
     from b14d.rpc import Request
 
 __all__ = [
+    "VIRTUAL_MAX_SIGMA_M",
     "MapPainter",
     "Mapper",
     "MapperParams",
@@ -75,6 +85,8 @@ log = logging.getLogger(__name__)
 RING_BEARINGS_RAD = ring_bearings_rad()
 # The two sonars at the centre of virtual sensor m's window (S4, S5 of the rotated S1..S8).
 _CENTRE_SONARS = WINDOWS[:, 3:5]
+
+VIRTUAL_MAX_SIGMA_M = 0.2  # the confidence gate of the demo and the benchmark (module docstring)
 
 PNG_PATH_SCANS = 300  # the path drawn in save_map's PNG: the most recent integrations only
 
@@ -102,6 +114,12 @@ class MapperParams:
     grid_hz: float = 2.0
     drift_radpm: float = 0.0
     virtual_max_range_m: float | None = None
+    # None (default, the paper's rule): paint every virtual reading. ``b14d demo`` and bench_maplive use
+    # VIRTUAL_MAX_SIGMA_M: a model that learnt little (or inputs unlike its training set) then paints nothing.
+    virtual_max_sigma_m: float | None = None
+    virtual_beam_half_width_rad: float = 0.10
+    virtual_occupied_radial_sigma_m: float = 0.03
+    virtual_occupied_angular_sigma_rad: float = 0.05
     history_limit: int = 200_000
 
     def __post_init__(self) -> None:
@@ -116,6 +134,17 @@ class MapperParams:
             raise ValueError(f"mapping.drift_radpm must be finite, got {self.drift_radpm!r}")
         if not (math.isfinite(self.ring_radius_m) and self.ring_radius_m >= 0):
             raise ValueError(f"mapping.ring_radius_m must be >= 0, got {self.ring_radius_m!r}")
+        if self.virtual_max_sigma_m is not None and not self.virtual_max_sigma_m > 0:
+            raise ValueError(f"mapping.virtual_max_sigma_m must be > 0 or None, got {self.virtual_max_sigma_m!r}")
+        self.virtual_sensor_model()  # validates the virtual model's fields (ValueError naming the field)
+
+    def virtual_sensor_model(self) -> GaussianSensorModel:
+        """The Gaussian model of the fused grid: the paper's, narrowed for along-axis virtual ranges."""
+        return dataclasses.replace(
+            GaussianSensorModel(), beam_half_width_rad=self.virtual_beam_half_width_rad,
+            occupied_radial_sigma_m=self.virtual_occupied_radial_sigma_m,
+            occupied_angular_sigma_rad=self.virtual_occupied_angular_sigma_rad,
+        )
 
     def origin_for(self, pose: tuple[float, float, float]) -> tuple[float, float]:
         """The grid origin: the configured one, or the first pose centred (snapped to whole cells)."""
@@ -203,9 +232,10 @@ class MapPainter:
         self.integrations = 0
         self.fused_integrations = 0
 
-    def _new_grid(self, max_range_m: float) -> OccupancyGrid:
+    def _new_grid(self, max_range_m: float, model: GaussianSensorModel | None = None) -> OccupancyGrid:
         p = self.params
-        return OccupancyGrid(p.width_m, p.height_m, p.resolution_m, self.origin_m, max_range_m=max_range_m)
+        return OccupancyGrid(p.width_m, p.height_m, p.resolution_m, self.origin_m, max_range_m=max_range_m,
+                             model=model)
 
     def paint_raw(self, scan: Scan) -> None:
         f = scan.fresh
@@ -220,9 +250,11 @@ class MapPainter:
     def paint_fused(self, scan: Scan, sensors: VirtualSensors) -> npt.NDArray[np.float64]:
         """Paint the virtual sensors of ``scan`` into :attr:`fused` (created on first use); their 16 ranges."""
         if self.fused is None:
-            self.fused = self._new_grid(self.virtual_max_range_m(sensors))
-        ranges = sensors.predict(scan.ranges_m)
+            self.fused = self._new_grid(self.virtual_max_range_m(sensors), self.params.virtual_sensor_model())
+        ranges, sigma = sensors.predict_with_sigma(scan.ranges_m)
         paint = scan.fresh[_CENTRE_SONARS].any(axis=1)
+        if self.params.virtual_max_sigma_m is not None:
+            paint &= sigma <= self.params.virtual_max_sigma_m
         self.fused.integrate(scan.pose, ranges[paint], sensors.bearings_rad[paint], self.params.ring_radius_m)
         self.fused_integrations += 1
         return ranges

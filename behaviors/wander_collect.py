@@ -9,12 +9,20 @@ place to a random heading pointing away from the wall and starts the next run.
 
 Discarded, each with a counted reason (``WanderCollect.discards``):
 
-- ``bump``: the run ended on a bumper hit instead of an IR detection (the label would be wrong);
+- ``bump``: the run ended on a bumper hit *in the direction of travel* (a front-panel contact while driving
+  forward) instead of an IR detection (the label would be wrong). A side or rear contact while driving forward
+  (the robot pulling away from what it rests against, e.g. the convex corner it just turned at) does not end
+  the run: discarding on any contact made a robot resting against the corner turn, start and discard forever;
 - ``short``: the run travelled less than ``min_run_m`` or produced no snapshot;
 - ``timeout``: a run longer than ``max_run_s`` (IR never fired: a sensor problem);
 - ``stale_sonar`` / ``stale_vsonar`` (per snapshot): a sensor reading older than allowed, or taken
   before the run started (e.g. during the turn, at another heading);
 - ``blocked`` (per turn): after turning, an IR still fires, so another heading is drawn.
+
+A front contact when a run would start (or after a discarded run) makes the robot first *back off*:
+reverse at ``backoff_speed_mps`` until the contact has cleared and it has reversed ``backoff_m`` (at most
+``backoff_s``, never into a rear contact), then turn away from the contact; it never drives forward into a
+pressed front bumper.
 
 Randomness comes from a seeded ``random.Random``, so a run is reproducible.
 """
@@ -48,30 +56,46 @@ class WanderCollectParams:
     speed_mps: float = 0.3
     turn_radps: float = 1.0  # the base's default rotation limit (BaseSection.max_w_radps)
     snapshot_spacing_m: float = 0.20
-    ir_threshold: int = 60  # raw IR value (0-255, larger = nearer) that counts as "wall detected"
-    # Calibrated on the simulator (tests/test_collect.py ground truth: true_distance_ahead at detection,
-    # 1500 samples in bu-lab): with ir_threshold 60 the IR fires ~23 cm ahead of the body (the paper's robot: ~10 cm).
-    ir_offset_m: float = 0.23  # distance from the body front to the wall when the IR fires
-    tangent_c_m: float = 0.18  # section 5.1 correction coefficient (fitted per impact IR, same run)
+    # Raw IR value (0-255, larger = nearer) that counts as "wall detected". The paper's robot detected walls
+    # ~10 cm from its body (section 5.1), so its labels reached down to ~10 cm; at the old threshold 60 the
+    # simulated IR (drivers/sim/ir.py: 255 * (1 - d / 0.30 m), 170 at 10 cm) fired ~23 cm out and no label was
+    # under ~0.26 m, which left the virtual sensors blind to close walls (they read ~0.3 m long there).
+    # 110 fires ~17 cm out: as close as the simulated robot gets without bumping (thresholds 130-150, 12-15 cm,
+    # let oblique approaches brush the wall with the flank before stopping: 1-8 bumper contacts per 400-800
+    # samples vs none at 110).
+    ir_threshold: int = 110
+    # Calibrated on the simulator against its ground truth (true_distance_ahead at each snapshot, bu-lab seed 5,
+    # 600 samples, threshold 110): the IR fires 17.4 cm ahead of the body (median over central I4/I5 runs,
+    # residual median 0.8 cm); the section 5.1 coefficient is the median over the oblique IRs (I1-I3, I6-I8)
+    # of their median residual / tan(impact angle): 0.13 (per IR 0.05-0.19); all-IR median |error| 3.4 cm.
+    ir_offset_m: float = 0.17  # distance from the body front to the wall when the IR fires
+    tangent_c_m: float = 0.13  # section 5.1 correction coefficient
     min_run_m: float = 0.30
     max_run_s: float = 60.0
     max_sonar_age_s: float = 0.6
     max_vsonar_age_s: float = 0.5
     require_vsonar: bool = False  # True: a snapshot without a fresh visual sonar is discarded
-    # New heading within ± this of the direction straight away from the wall. Calibrated on the simulator:
-    # the robot stops ~8 cm from the wall, where a heading more than ~50° off "away" still points a frontal
-    # IR at that wall, so wider draws are mostly "blocked" and redrawn (45°: -40% blocked, +25% run length).
+    # New heading within ± this of the direction straight away from the wall. Calibrated on the simulator
+    # (at ir_threshold 60; closer stops only make it tighter): the robot stops a few cm from the wall, where a
+    # heading more than ~50° off "away" still points a frontal IR at that wall, so wider draws are mostly
+    # "blocked" and redrawn (45°: -40% blocked, +25% run length).
     away_spread_deg: float = 45.0
     heading_tolerance_rad: float = math.radians(2.0)
     stopped_speed_mps: float = 0.01
     stop_timeout_s: float = 2.0
+    backoff_speed_mps: float = 0.1  # reverse away from a front contact before turning
+    backoff_m: float = 0.05  # reversed after the contact cleared
+    backoff_s: float = 3.0  # give up reversing after this long (then turn anyway)
     seed: int = 0
     session: int = 0  # distinguishes runs of different daemon sessions (run keys are "session-run")
 
     def __post_init__(self) -> None:
-        for name in ("speed_mps", "turn_radps", "snapshot_spacing_m", "min_run_m", "max_run_s"):
+        for name in ("speed_mps", "turn_radps", "snapshot_spacing_m", "min_run_m", "max_run_s", "backoff_speed_mps",
+                     "backoff_s"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"wander_collect.{name} must be > 0, got {getattr(self, name)!r}")
+        if not self.backoff_m >= 0:
+            raise ValueError(f"wander_collect.backoff_m must be >= 0, got {self.backoff_m!r}")
         if not 0 < self.away_spread_deg < 90:
             raise ValueError(f"wander_collect.away_spread_deg must be in (0, 90), got {self.away_spread_deg!r}")
 
@@ -124,6 +148,7 @@ class _Phase(enum.Enum):
     WAIT = "wait"
     DRIVE = "drive"
     STOP = "stop"
+    BACKOFF = "backoff"
     TURN = "turn"
 
 
@@ -165,6 +190,8 @@ class WanderCollect:
         self._turn_reason = ""
         self._pending_ir: int | None = None
         self._detect_xy: tuple[float, float] = (0.0, 0.0)
+        self._backoff_bearing_rad = 0.0
+        self._backoff_xy: tuple[float, float] | None = None  # where the front contact cleared
 
     @property
     def phase(self) -> str:
@@ -198,6 +225,39 @@ class WanderCollect:
             if pressed
         ]
         return math.atan2(sum(math.sin(b) for b in bearings), sum(math.cos(b) for b in bearings))
+
+    @staticmethod
+    def _ahead(bearing_rad: float | None) -> bool:
+        """A contact at this bearing is in the direction of forward travel (the front panel's half)."""
+        return bearing_rad is not None and abs(wrap_angle_rad(bearing_rad)) < math.pi / 2
+
+    def _start_backoff(self, obs: Observation, contact_bearing_rad: float) -> None:
+        self._backoff_bearing_rad = contact_bearing_rad
+        self._backoff_xy = None
+        self._phase = _Phase.BACKOFF
+        self._phase_start_s = obs.stamp_s
+
+    def _rear_pressed(self, obs: Observation) -> bool:
+        if obs.bump is None or not obs.bump.any:
+            return False
+        panels = obs.bump.panels
+        if len(panels) == 8:
+            return any(panels[4:])
+        n = len(panels)
+        return any(p and abs(wrap_angle_rad(2 * math.pi * i / n)) >= math.pi / 2 for i, p in enumerate(panels))
+
+    def _backoff(self, obs: Observation, bump_bearing: float | None) -> VelocityCommand:
+        p = self.params
+        if self._ahead(bump_bearing):
+            self._backoff_xy = None  # still touching: the backoff distance counts from where it clears
+        elif self._backoff_xy is None:
+            self._backoff_xy = (obs.odom.x_m, obs.odom.y_m)
+        cleared = self._backoff_xy is not None and math.hypot(
+            obs.odom.x_m - self._backoff_xy[0], obs.odom.y_m - self._backoff_xy[1]) >= p.backoff_m
+        if cleared or self._rear_pressed(obs) or obs.stamp_s - self._phase_start_s > p.backoff_s:
+            self._start_turn(obs, self._backoff_bearing_rad, "bump")
+            return VelocityCommand.zero()
+        return VelocityCommand(-p.backoff_speed_mps, 0.0)
 
     def _start_turn(self, obs: Observation, obstacle_bearing_rad: float, reason: str) -> None:
         away = obs.odom.theta_rad + obstacle_bearing_rad + math.pi
@@ -269,8 +329,8 @@ class WanderCollect:
         bump_bearing = self._front_bumped(obs)
 
         if self._phase is _Phase.WAIT:
-            if bump_bearing is not None:
-                self._start_turn(obs, bump_bearing, "bump")
+            if bump_bearing is not None and self._ahead(bump_bearing):
+                self._start_backoff(obs, bump_bearing)
             elif self._any_ir_ahead(obs):
                 ir = self._fired_ir(obs)
                 assert ir is not None
@@ -282,10 +342,11 @@ class WanderCollect:
         if self._phase is _Phase.DRIVE:
             run = self._run
             assert run is not None
-            if bump_bearing is not None:
+            if bump_bearing is not None and self._ahead(bump_bearing):
+                # Only a contact in the direction of travel ends the run; a side/rear one is left behind.
                 self._discard_run("bump", events)
                 events.append(LogEvent(f"bumper hit at bearing {math.degrees(bump_bearing):.0f} deg"))
-                self._start_turn(obs, bump_bearing, "bump")
+                self._start_backoff(obs, bump_bearing)
                 return VelocityCommand.zero()
             ir = self._fired_ir(obs)
             if ir is not None:
@@ -311,13 +372,17 @@ class WanderCollect:
                 self._finish_run(obs, events)
             return VelocityCommand.zero()
 
+        if self._phase is _Phase.BACKOFF:
+            return self._backoff(obs, bump_bearing)
+
         # TURN
         error = wrap_angle_rad(self._target_heading_rad - obs.odom.theta_rad)
         if abs(error) <= p.heading_tolerance_rad:
             if abs(obs.odom.w_radps) > 0.05:
                 return VelocityCommand.zero()  # let the rotation settle before checking the way ahead
-            if bump_bearing is not None and abs(wrap_angle_rad(bump_bearing)) < math.pi / 2:
-                self._start_turn(obs, bump_bearing, "bump")
+            if self._ahead(bump_bearing):
+                assert bump_bearing is not None
+                self._start_backoff(obs, bump_bearing)
             elif self._any_ir_ahead(obs):
                 ir = self._fired_ir(obs)
                 assert ir is not None

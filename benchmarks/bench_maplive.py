@@ -12,7 +12,12 @@ Run: ``.venv/bin/python -m benchmarks maplive`` (about 3 minutes on two cores).
   then raw and fused grids painted from the *same* scans (the fused one through the final model), each
   scored with :func:`mapping.map_quality` against the world's walls: once with the drift-corrected odometry
   the daemon had, and once with the simulator's true poses (which isolates the sensors from odometry error).
-  Also each sensor's range error against the true distance along its axis.
+  Also each sensor's range error against the true distance along its axis, overall and by true-range band.
+  The fused grid is painted twice: with the virtual-sensor model and confidence gate of :mod:`b14d.mapper`
+  (``virtual``) and, for comparison, with the raw sonar's Gaussian model and every reading (``paper``).
+  With ``B14D_MAPLIVE_DATASET=FILE.csv`` (e.g. from ``b14d collect --samples 10000``) the fused maps are also
+  painted through five voters trained on that dataset, as the paper's maps were (figures 10-11: the network
+  trained on the whole 10,167-sample data set); the online model learns only the ~700 samples of the run.
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import asyncio
 import bisect
 import dataclasses
 import math
+import os
 import statistics
 import tempfile
 import time
@@ -33,7 +39,7 @@ import numpy.typing as npt
 
 from b14d.artmap import VotingARTMAP
 from b14d.fusion import VIRTUAL_BEARINGS_RAD, FusionParams, OnlineFusion, VirtualSensors
-from b14d.mapper import MapPainter, Mapper, MapperParams, Scan, paint_scans
+from b14d.mapper import VIRTUAL_MAX_SIGMA_M, MapPainter, Mapper, MapperParams, Scan, paint_scans
 from drivers.geometry import B14_RING_RADIUS_M, ring_bearings_rad
 from drivers.types import Odometry, SonarScan
 from mapping import map_quality
@@ -195,7 +201,8 @@ async def _collect(tmp: Path, sim_s: float) -> Collected:
     daemon = _daemon(tmp, f"sim://bu-lab?speed={QUALITY_SPEED:g}&seed=7", initial="wander_collect")
     sink, wander = install(daemon, None, WanderCollectParams(seed=7))
     segs_odom, _ = truth_in_odom_frame("bu-lab")
-    params = MapperParams(drift_radpm=DEFAULT_DRIFT_RADPM, **grid_geometry(segs_odom, 0.05))
+    params = MapperParams(drift_radpm=DEFAULT_DRIFT_RADPM, virtual_max_sigma_m=VIRTUAL_MAX_SIGMA_M,
+                          **grid_geometry(segs_odom, 0.05))
     fusion = OnlineFusion(FusionParams(min_samples=10**9))  # learn, but keep the live map on raw sonar
     mapper = Mapper(daemon.clock, daemon.publish, params, fusion=fusion)
     truth_t: list[float] = []
@@ -275,28 +282,60 @@ def bench_quality(c: Collected) -> None:
         e = (pred - truth)[m]
         print(f"    {label:<34} {np.mean(np.abs(e)):8.3f}  {np.median(np.abs(e)):10.3f}  "
               f"{np.mean(np.abs(e) > 0.3):13.3f}  {np.median(e):+13.3f}")
+        bands = []
+        for lo, hi in ((0.0, 0.5), (0.5, 1.0), (1.0, 2.0), (2.0, 3.0)):
+            mb = (truth >= lo) & (truth < hi)
+            if mb.any():
+                eb = (pred - truth)[mb]
+                bands.append(f"{lo:.1f}-{hi:.1f} m: {np.median(np.abs(eb)):.3f} ({np.median(eb):+.3f})")
+        print(f"      by true range, median |e| (signed): {'; '.join(bands)}")
     world_params = _grid_params_world(c)
     true_scans = _with_poses(c.scans, c.true_poses)
     print("  map quality (cell accuracy over classified cells / wall coverage; tolerance in cells of 5 cm):")
     print("    scans: 'wander' = the whole collection run (odometry poses / the simulator's true poses); '2.25m run' ="
           " the paper's recording (a straight drive after training, odometry anchored at the true start)")
-    print(f"    {'scans/poses':<12} {'combine':<8} {'prune':>5} {'tol':>3}   {'raw acc':>7} {'raw cov':>7}   "
+    print(f"    {'scans/poses':<12} {'comb':<6} {'paint':<7} {'pr':>2} {'tol':>3}   {'raw acc':>7} {'raw cov':>7}   "
           f"{'fused acc':>9} {'fused cov':>9}   fused better on both?")
     sets = [("wander/odom", c.scans, c.params, segs_odom), ("wander/true", true_scans, world_params, c.world_segments)]
     if c.vis_scans:
         sets.append(("2.25m run", c.vis_scans, world_params, c.world_segments))
-    for poses, scans, params, segs in sets:
-        for comb, prune in (("median", 0), ("mean", 0), ("median", 2)):
-            model = _combined(c.model, comb)
-            if prune:
-                model = _pruned(model, prune)
-            painter = paint_scans(scans, params, sensors=VirtualSensors(model, OnlineFusion().bins))
-            for tol in (1, 2):
-                (_, qr), (_, qf) = _quality_rows(painter, segs, tol)
-                better = qf.cell_accuracy > qr.cell_accuracy and qf.wall_coverage > qr.wall_coverage
-                print(f"    {poses:<12} {comb:<8} {prune:>5} {tol:>3}   {qr.cell_accuracy:7.3f} "
-                      f"{qr.wall_coverage:7.3f}   {qf.cell_accuracy:9.3f} {qf.wall_coverage:9.3f}   "
-                      f"{'yes' if better else 'NO'}")
+    models: list[tuple[str, VotingARTMAP]] = [(f"online {c.samples}", c.model)]
+    dataset = os.environ.get("B14D_MAPLIVE_DATASET")
+    if dataset:
+        models.append(_dataset_model(dataset))
+    for mname, base_model in models:
+        print(f"    -- model: {mname} samples ('virtual' = the mapper's virtual-sensor model and confidence gate,"
+              " 'paper' = the raw sonar's model, every reading)")
+        for poses, scans, params, segs in sets:
+            for comb, prune, paint in (("median", 0, "virtual"), ("median", 0, "paper"), ("mean", 0, "virtual"),
+                                       ("median", 2, "virtual")):
+                model = _combined(base_model, comb)
+                if prune:
+                    model = _pruned(model, prune)
+                pp = params if paint == "virtual" else dataclasses.replace(
+                    params, virtual_max_sigma_m=None, virtual_beam_half_width_rad=0.2618,
+                    virtual_occupied_radial_sigma_m=0.05, virtual_occupied_angular_sigma_rad=0.12)
+                painter = paint_scans(scans, pp, sensors=VirtualSensors(model, OnlineFusion().bins))
+                for tol in (1, 2):
+                    (_, qr), (_, qf) = _quality_rows(painter, segs, tol)
+                    better = qf.cell_accuracy > qr.cell_accuracy and qf.wall_coverage > qr.wall_coverage
+                    print(f"    {poses:<12} {comb:<6} {paint:<7} {prune:>2} {tol:>3}   {qr.cell_accuracy:7.3f} "
+                          f"{qr.wall_coverage:7.3f}   {qf.cell_accuracy:9.3f} {qf.wall_coverage:9.3f}   "
+                          f"{'yes' if better else 'NO'}")
+
+
+def _dataset_model(path: str) -> tuple[str, VotingARTMAP]:
+    """Five median voters trained on a dataset CSV's S1..S8 and tangent-corrected labels (as OnlineFusion)."""
+    from b14d.artmap import scale_sonar
+    from b14d.dataset import read_dataset
+
+    ds = read_dataset(path)
+    bins = OnlineFusion().bins
+    s = np.where(np.isfinite(ds.S[:, :8]), ds.S[:, :8], 6.0)
+    model = VotingARTMAP(n_voters=5, seed=0, combine="median")
+    model.partial_fit(np.asarray(scale_sonar(s, 6.0), dtype=np.float64), bins.bin_index(ds.d_m),
+                      classes=np.arange(len(bins.centres_m)))
+    return f"dataset {Path(path).name} {len(ds)}", model
 
 
 def _combined(model: VotingARTMAP, combine: str) -> VotingARTMAP:

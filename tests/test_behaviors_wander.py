@@ -205,3 +205,45 @@ def test_idle_and_teleop() -> None:
 
 def test_ir_bearings_consistent_with_dataset_convention() -> None:
     assert frontal_ir_bearing_rad(4) == pytest.approx(math.radians(11.25))
+
+
+def test_rear_contact_does_not_discard_runs_forever() -> None:
+    """Resting against something behind (e.g. the convex corner it just turned at): the robot drives away."""
+    world = BoxWorld(x=0.02, theta=0.0)  # the wall at x = 0 touches its back
+    behavior = WanderCollect(WanderCollectParams(seed=6))
+    events: list[object] = []
+    for _ in range(200):
+        behind = world.ray(math.pi) < 0.05
+        world.bump_panels = (False,) * 4 + ((False, True, True, False) if behind else (False,) * 4)
+        out = behavior.step(world.observe())
+        events.extend(out.events)
+        assert out.command is not None
+        world.apply(out.command)
+        if behavior.runs_completed:
+            break
+    assert behavior.runs_completed >= 1
+    assert behavior.discards["bump"] == 0
+    assert not [e for e in events if isinstance(e, Discarded) and e.reason == "bump"]
+
+
+def test_front_contact_at_the_start_backs_off_then_turns_away() -> None:
+    """A front contact when a run would start: reverse until clear, then turn; never forward into the contact."""
+    world = BoxWorld(x=2.99, theta=0.0)  # the wall at x = 3 touches its front
+    world.ir_range_m = 0.0  # IR blind, so only the bumper knows
+    behavior = WanderCollect(WanderCollectParams(seed=7))
+    commands: list[VelocityCommand] = []
+    for _ in range(100):
+        front = world.ray(0.0) < 0.02
+        world.bump_panels = ((False, True, True, False) if front else (False,) * 4) + (False,) * 4
+        out = behavior.step(world.observe())
+        assert out.command is not None
+        if front:
+            assert out.command.v_mps <= 0.0
+        commands.append(out.command)
+        world.apply(out.command)
+    assert any(c.v_mps < 0 for c in commands), "it must back off first"
+    first_turn = next(i for i, c in enumerate(commands) if c.w_radps != 0)
+    assert all(c.v_mps <= 0 for c in commands[:first_turn])
+    assert world.x < 2.99 - 0.04
+    # after the turn it heads away from the wall at +x
+    assert abs(math.remainder(world.theta - math.pi, 2 * math.pi)) < math.radians(90)

@@ -43,3 +43,22 @@ def test_online_fusion_learns_a_range_and_predicts_it_in_every_direction() -> No
     assert np.allclose(pred, 1.5, atol=0.3)
     with pytest.raises(ValueError, match="8 frontal"):
         fusion.learn(np.zeros((3, 16)), [1.0, 1.0, 1.0])
+
+
+def test_predict_with_sigma_matches_predict_and_is_small_where_the_training_was_consistent() -> None:
+    rng = np.random.default_rng(1)
+    fusion = OnlineFusion(FusionParams(min_samples=1, n_voters=3))
+    d = rng.uniform(0.3, 2.5, 500)
+    fusion.learn(d[:, None] + rng.normal(0, 0.02, (500, 8)), d)
+    sensors = fusion.sensors
+    ring = np.full(16, 1.2)
+    ring[4:9] = np.array([0.4, 2.9, 0.3, 3.0, 0.5])  # windows 1..12 see a mixture unlike any training row
+    for combine in ("median", "mean", "scores"):
+        sensors.model.set_params(combine=combine)
+        ranges, sigma = sensors.predict_with_sigma(ring)
+        assert ranges.shape == sigma.shape == (16,)
+        assert np.allclose(ranges, sensors.predict(ring))
+        assert np.all(sigma >= 0)
+    # window 0 (the frontal S1..S8) sees only the 1.2 m wall; window 6, centred on the mixture, is less sure
+    assert sigma[0] < 0.15
+    assert sigma[6] > sigma[0]

@@ -279,3 +279,36 @@ def test_unwritable_recording_and_bad_model_are_config_errors(tmp_path: Path) ->
         install_mapper(daemon, cfg)
     assert info.value.key == "fusion.model" and "missing.npz" in str(info.value)
     assert install_mapper(daemon, make_config(tmp_path)) is None  # mapping off by default
+
+
+def _trained_sensors() -> Any:
+    rng = np.random.default_rng(3)
+    fusion = OnlineFusion(FusionParams(min_samples=1, n_voters=3))
+    d = rng.uniform(0.3, 2.5, 400)
+    fusion.learn(d[:, None] + rng.normal(0, 0.02, (400, 8)), d)
+    return fusion.sensors
+
+
+def test_fused_grid_uses_the_narrow_virtual_model_and_the_confidence_gate() -> None:
+    from b14d.mapper import Scan
+
+    sensors = _trained_sensors()
+    scan = Scan(0, 0.0, (0.0, 0.0, 0.0), np.full(16, 1.0), np.ones(16, dtype=np.bool_))
+    geometry = {"width_m": 4.0, "height_m": 4.0, "origin_m": (-2.0, -2.0)}
+    painted = paint_scans([scan], MapperParams(**geometry), sensors=sensors)
+    assert painted.fused is not None
+    model = painted.fused.model
+    assert model.beam_half_width_rad == pytest.approx(0.10)
+    assert model.occupied_radial_sigma_m == pytest.approx(0.03)
+    # the ring sees a wall 1 m away all round: every virtual reading is confident, the gate changes nothing
+    gated = paint_scans([scan], MapperParams(virtual_max_sigma_m=0.2, **geometry), sensors=sensors)
+    assert gated.fused is not None
+    assert np.array_equal(gated.fused.values, painted.fused.values)
+    # a gate tighter than any reading's spread paints nothing; the raw grid is unaffected
+    strict = paint_scans([scan], MapperParams(virtual_max_sigma_m=1e-6, **geometry), sensors=sensors)
+    assert strict.fused is not None and not strict.fused.observed.any()
+    assert np.array_equal(strict.raw.values, painted.raw.values)
+    with pytest.raises(ValueError, match="virtual_max_sigma_m"):
+        MapperParams(virtual_max_sigma_m=0.0)
+    with pytest.raises(ValueError, match="beam_half_width_rad"):
+        MapperParams(virtual_beam_half_width_rad=2.0)

@@ -14,6 +14,10 @@ it leaves under ``runs/<timestamp>/``:
   built side by side from the same scans (the fused one through the final model), the true walls in green;
 * ``summary.txt`` — the run's figures and the map-quality table against the simulator's ground truth.
 
+``--pretrain DATASET.csv`` first teaches the voters a dataset collected beforehand (``b14d collect --samples
+10000``): the paper's maps (figures 10-11) came from the network trained on its whole 10,167-sample data set,
+while a demo of the default length learns only the ~1,000 samples of its own run.
+
 If the default telemetry/command ports are taken, the demo says so and uses ``ipc://`` endpoints in the run
 directory instead (``--pub``/``--rpc`` choose others).
 """
@@ -68,6 +72,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--pub", default="tcp://127.0.0.1:5555", metavar="ENDPOINT", help="telemetry PUB endpoint")
     p.add_argument("--rpc", default="tcp://127.0.0.1:5556", metavar="ENDPOINT", help="command endpoint")
     p.add_argument("--no-camera", action="store_true", help="without the simulated camera (sonar only)")
+    p.add_argument("--pretrain", default=None, metavar="DATASET.csv",
+                   help="learn this labelled dataset (e.g. from 'b14d collect --samples 10000') before the run, as "
+                        "the paper's maps came from the network trained on its whole 10,167-sample data set; the "
+                        "run's own samples are learnt on top")
     p.add_argument("--foxglove", nargs="?", type=int, const=8765, default=None, metavar="PORT",
                    help="also serve the live stream to the Foxglove app on ws://127.0.0.1:PORT (default 8765)")
     p.set_defaults(func=run)
@@ -214,7 +222,7 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     from b14d.config import ConfigError, parse_config
     from b14d.dataset import DatasetWriter
     from b14d.fusion import FusionParams, OnlineFusion
-    from b14d.mapper import Mapper, MapperParams
+    from b14d.mapper import VIRTUAL_MAX_SIGMA_M, Mapper, MapperParams
     from b14d.runtime import Daemon
     from b14d.session import SessionRecorder
 
@@ -222,7 +230,9 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     for note in notes:
         print(note)
     segments, circles = truth_in_odom_frame(WORLD)
-    params = MapperParams(resolution_m=0.05, drift_radpm=args.drift, **grid_geometry(segments, 0.05))
+    # The fused map paints only confident virtual readings (b14d.mapper module docstring).
+    params = MapperParams(resolution_m=0.05, drift_radpm=args.drift, virtual_max_sigma_m=VIRTUAL_MAX_SIGMA_M,
+                          **grid_geometry(segments, 0.05))
     cfg_table: dict[str, Any] = {
         "base": {"url": f"sim://{WORLD}?speed={args.speed:g}&seed={args.seed}"},
         "zmq": {"pub": pub, "rpc": rpc},
@@ -235,6 +245,15 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     except ConfigError as exc:
         print(f"b14d demo: bad option: {exc}", file=sys.stderr)
         return 2
+    pretrain = None
+    if args.pretrain:
+        from b14d.dataset import DatasetError, read_dataset
+
+        try:
+            pretrain = read_dataset(args.pretrain)
+        except (DatasetError, OSError) as exc:
+            print(f"b14d demo: --pretrain {args.pretrain}: {exc}", file=sys.stderr)
+            return 2
     daemon = Daemon(cfg)
     try:
         session = SessionRecorder(run_dir / "session.mcap", foxglove_port=args.foxglove)
@@ -243,6 +262,9 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
         return 2
     session.attach(daemon)
     fusion = OnlineFusion(FusionParams(min_samples=args.min_samples, combine=args.combine, seed=args.seed))
+    if pretrain is not None:
+        fusion.learn(np.where(np.isfinite(pretrain.S[:, :8]), pretrain.S[:, :8], 6.0), pretrain.d_m)
+        print(f"b14d demo: pre-trained the voters on {fusion.samples_learnt} samples of {args.pretrain}")
     mapper = Mapper(daemon.clock, daemon.publish, params, fusion=fusion, record=session.record)
     mapper.attach(daemon)
     sink, wander = install(daemon, DatasetWriter(run_dir / "dataset.csv"), _collector_params(args.seed))
@@ -333,9 +355,11 @@ async def _visualization_run(daemon: Any, mapper: Any) -> _VisRun:
 class _Unstick:
     """Frees the collector when it is caught in a loop against a wall (no labelled run for a long while).
 
-    Why: ``wander_collect`` discards a run the moment *any* bumper sector is pressed, so a robot resting
-    against a convex corner can turn, "start" a run and discard it forever without moving. Here the robot is
-    backed (or driven) 15 cm away from the contact under teleop, then the collector resumes.
+    Why: ``wander_collect`` used to discard a run the moment *any* bumper sector was pressed, so a robot resting
+    against a convex corner could turn, "start" a run and discard it forever without moving. The behaviour now
+    ends a run only on a contact in the direction of travel and backs off a front contact before turning, so
+    this is a safety net for any other loop: the robot is backed (or driven) 15 cm away from the contact under
+    teleop, then the collector resumes.
     """
 
     STUCK_AFTER_S = 45.0

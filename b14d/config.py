@@ -281,6 +281,8 @@ class MappingSection:
     period_s: float = setting(1.0, "... or this long since the last integration (fresh readings only)", gt=0)
     grid_hz: float = setting(2.0, "grid topic rate (latest wins); 0 = after every integration", ge=0)
     drift_radpm: float = setting(0.0, "constant-curvature odometry correction, rad per metre (0 = off)")
+    virtual_max_sigma_m: float = setting(0.0, "virtual sensors: skip readings whose voters spread more than "
+                                              "this (0 = paint every reading, as the paper)", ge=0)
 
 
 @dataclass(frozen=True)

@@ -706,6 +706,7 @@ def params_from_config(cfg: Any) -> MapperParams:
         origin_m=None if m.centred else (float(m.origin_m[0]), float(m.origin_m[1])),
         max_range_m=cfg.base.sonar_max_range_m, min_travel_m=m.min_travel_m, min_turn_rad=m.min_turn_rad,
         period_s=m.period_s, grid_hz=m.grid_hz, drift_radpm=m.drift_radpm,
+        virtual_max_sigma_m=m.virtual_max_sigma_m if m.virtual_max_sigma_m > 0 else None,
     )
 
 

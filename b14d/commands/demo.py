@@ -46,6 +46,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SPEED = 20.0
 DEFAULT_SIM_SECONDS = 2400.0
 DEFAULT_MIN_SAMPLES = 300
+DEFAULT_WARMUP_SAMPLES = 5000
 DEFAULT_DRIFT_RADPM = -0.03  # the simulated floor veers right 0.03 rad/m (paper section 4.2's correction)
 WORLD = "bu-lab"
 PATH_SHOWN_S = 60.0
@@ -72,6 +73,10 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument("--pub", default="tcp://127.0.0.1:5555", metavar="ENDPOINT", help="telemetry PUB endpoint")
     p.add_argument("--rpc", default="tcp://127.0.0.1:5556", metavar="ENDPOINT", help="command endpoint")
     p.add_argument("--no-camera", action="store_true", help="without the simulated camera (sonar only)")
+    p.add_argument("--warmup-samples", type=int, default=DEFAULT_WARMUP_SAMPLES, metavar="N",
+                   help="first collect N samples lock-step (as fast as the machine allows) into the run's dataset "
+                        f"and teach them to the voters, as the paper trained on its collected set (default "
+                        f"{DEFAULT_WARMUP_SAMPLES}; 0 = learn only online during the live run)")
     p.add_argument("--pretrain", default=None, metavar="DATASET.csv",
                    help="learn this labelled dataset (e.g. from 'b14d collect --samples 10000') before the run, as "
                         "the paper's maps came from the network trained on its whole 10,167-sample data set; the "
@@ -210,11 +215,36 @@ def run(args: argparse.Namespace) -> int:
     except OSError as exc:
         print(f"b14d demo: cannot create {run_dir}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    if args.warmup_samples > 0 and not args.pretrain:
+        status = _warmup(args, run_dir)
+        if status != 0:
+            return status
     try:
         return asyncio.run(_demo(args, run_dir))
     except KeyboardInterrupt:
         print(f"\nb14d demo: interrupted; partial results in {run_dir}/", file=sys.stderr)
         return 130
+
+
+def _warmup(args: argparse.Namespace, run_dir: Path) -> int:
+    """Collect ``--warmup-samples`` into the run's dataset with the standalone collector (lock-step), and make
+    that file the voters' pre-training set. The live run then appends its own runs to the same file."""
+    from b14d.commands.collect import Progress, collect_standalone
+    from drivers.sim import lockstep
+
+    dataset = run_dir / "dataset.csv"
+    print(f"b14d demo: collecting {args.warmup_samples} samples by random wander in {WORLD} (lock-step) ...",
+          flush=True)
+    wall0 = time.monotonic()
+    try:
+        lockstep.run(collect_standalone(dataset, args.warmup_samples, world=WORLD, seed=args.seed + 1000,
+                                        progress=Progress(args.warmup_samples), install_signals=False))
+    except KeyboardInterrupt:
+        print(f"\nb14d demo: interrupted; partial results in {run_dir}/", file=sys.stderr)
+        return 130
+    print(f"b14d demo: {args.warmup_samples} samples in {time.monotonic() - wall0:.0f} s -> {dataset}")
+    args.pretrain = str(dataset)
+    return 0
 
 
 async def _demo(args: argparse.Namespace, run_dir: Path) -> int:

@@ -15,8 +15,9 @@ Run: ``.venv/bin/python -m benchmarks maplive`` (about 3 minutes on two cores).
   Also each sensor's range error against the true distance along its axis, overall and by true-range band.
   The fused grid is painted twice: with the virtual-sensor model and confidence gate of :mod:`b14d.mapper`
   (``virtual``) and, for comparison, with the raw sonar's Gaussian model and every reading (``paper``).
-  With ``B14D_MAPLIVE_DATASET=FILE.csv`` (e.g. from ``b14d collect --samples 10000``) the fused maps are also
-  painted through five voters trained on that dataset, as the paper's maps were (figures 10-11: the network
+  The fused maps are also painted through five voters trained on a collected dataset — by default 5,000
+  samples collected lock-step first (as ``b14d demo`` does), or ``B14D_MAPLIVE_DATASET=FILE.csv`` (e.g. from
+  ``b14d collect --samples 10000``) — as the paper's maps were (figures 10-11: the network
   trained on the whole 10,167-sample data set); the online model learns only the ~700 samples of the run.
 """
 
@@ -261,7 +262,7 @@ def _quality_rows(painter: MapPainter, segs: npt.NDArray[np.float64], tol: int) 
     return rows
 
 
-def bench_quality(c: Collected) -> None:
+def bench_quality(c: Collected, dataset: str | None = None) -> None:
     from b14d.commands.demo import truth_in_odom_frame
 
     segs_odom, _ = truth_in_odom_frame("bu-lab")
@@ -300,7 +301,6 @@ def bench_quality(c: Collected) -> None:
     if c.vis_scans:
         sets.append(("2.25m run", c.vis_scans, world_params, c.world_segments))
     models: list[tuple[str, VotingARTMAP]] = [(f"online {c.samples}", c.model)]
-    dataset = os.environ.get("B14D_MAPLIVE_DATASET")
     if dataset:
         models.append(_dataset_model(dataset))
     for mname, base_model in models:
@@ -354,10 +354,26 @@ def _pruned(model: VotingARTMAP, min_count: int) -> VotingARTMAP:
     return other
 
 
+WARMUP_SAMPLES = 5000
+
+
+def _warmup_dataset(tmp: Path, samples: int = WARMUP_SAMPLES) -> str:
+    """A bu-lab dataset collected lock-step by the standalone collector (what ``b14d demo`` trains on first)."""
+    from b14d.commands.collect import collect_standalone
+    from drivers.sim import lockstep
+
+    path = tmp / "warmup.csv"
+    t0 = time.monotonic()
+    lockstep.run(collect_standalone(path, samples, seed=1000, install_signals=False))
+    print(f"(warm-up dataset: {samples} samples collected lock-step in {time.monotonic() - t0:.0f} s wall)")
+    return str(path)
+
+
 def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.monotonic()
         collected = asyncio.run(_collect(Path(tmp), QUALITY_SIM_S))
         print(f"(collection run: {QUALITY_SIM_S:.0f} simulated s in {time.monotonic() - t0:.0f} s wall)")
-    bench_quality(collected)
+        dataset = os.environ.get("B14D_MAPLIVE_DATASET") or _warmup_dataset(Path(tmp))
+        bench_quality(collected, dataset)
     bench_latency(collected.model)

@@ -40,7 +40,8 @@ import numpy.typing as npt
 
 from b14d.artmap import VotingARTMAP
 from b14d.fusion import VIRTUAL_BEARINGS_RAD, FusionParams, OnlineFusion, VirtualSensors
-from b14d.mapper import VIRTUAL_MAX_SIGMA_M, MapPainter, Mapper, MapperParams, Scan, paint_scans
+from b14d.mapper import VIRTUAL_MAX_SIGMA_M, MapPainter, Mapper, MapperParams, Scan
+from b14d.replay import paint_scans
 from drivers.geometry import B14_RING_RADIUS_M, ring_bearings_rad
 from drivers.types import Odometry, SonarScan
 from mapping import map_quality

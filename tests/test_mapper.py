@@ -16,8 +16,9 @@ from test_rpc import FakeBase, Running, arun, make_config, req_socket, request
 
 from b14d.cli import main as cli_main
 from b14d.fusion import FusionParams, OnlineFusion
-from b14d.mapper import Mapper, MapperParams, ScanSelector, load_scans, paint_scans, recorded_params
+from b14d.mapper import Mapper, MapperParams, ScanSelector
 from b14d.recorder import iter_recording
+from b14d.replay import load_scans, paint_scans, recorded_params
 from b14d.runtime import Daemon
 from b14d.session import SessionRecorder
 from behaviors.wander_collect import LabelledSnapshot, RunCompleted

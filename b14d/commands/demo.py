@@ -439,7 +439,7 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
                    segments: npt.NDArray[np.float64], circles: npt.NDArray[np.float64], rows: int,
                    vis: _VisRun | None) -> _Outcome:
     from b14d.fusion import VirtualSensors
-    from b14d.mapper import paint_scans
+    from b14d.replay import paint_scans
     from mapping import map_quality, save_map, write_png
 
     out = _Outcome(run_dir)

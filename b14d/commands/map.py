@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 
 from b14d.artmap.errors import ArtmapError
-from b14d.mapper import MapperParams, ReplayError, load_scans, paint_scans, recorded_params
+from b14d.mapper import MapperParams
+from b14d.replay import ReplayError, load_scans, paint_scans, recorded_params
 from mapping import MapFileError, save_map, write_png
 
 

@@ -40,9 +40,11 @@ import numpy as np
 from behaviors.base import BehaviorEvent, BehaviorOutput, LogEvent
 from drivers.geometry import (
     N_IR,
+    TANGENT_C_M,
     frontal_ir_bearing_rad,
     ir_ring_index_to_frontal,
     ring_bearings_rad,
+    tangent_corrected_m,
     wrap_angle_rad,
 )
 from drivers.types import Observation, VelocityCommand
@@ -69,7 +71,7 @@ class WanderCollectParams:
     # residual median 0.8 cm); the section 5.1 coefficient is the median over the oblique IRs (I1-I3, I6-I8)
     # of their median residual / tan(impact angle): 0.13 (per IR 0.05-0.19); all-IR median |error| 3.4 cm.
     ir_offset_m: float = 0.17  # distance from the body front to the wall when the IR fires
-    tangent_c_m: float = 0.13  # section 5.1 correction coefficient
+    tangent_c_m: float = TANGENT_C_M  # section 5.1 correction coefficient (drivers.geometry)
     min_run_m: float = 0.30
     max_run_s: float = 60.0
     max_sonar_age_s: float = 0.6
@@ -163,7 +165,7 @@ class _Run:
 
 def tangent_corrected(d_raw_m: float, ir: int, c_m: float) -> float:
     """Section 5.1: add ``c_m · tan(impact angle)`` for frontal IR ``ir`` (1..8)."""
-    return d_raw_m + c_m * math.tan(abs(frontal_ir_bearing_rad(ir)))
+    return tangent_corrected_m(d_raw_m, ir, c_m)
 
 
 class WanderCollect:

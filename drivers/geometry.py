@@ -26,6 +26,9 @@ FIRST_SONAR_BEARING_RAD = math.radians(11.25)
 B14_RING_RADIUS_M = 0.18
 B14_BODY_RADIUS_M = 0.178  # 14 inch diameter
 SONAR_MAX_RANGE_M = 6.0  # paper 000: readings beyond 6 m (no echo) are clipped to 6 m
+# Paper 000 section 5.1: d += c · tan(impact angle). c fitted per impact IR against the simulator's ground truth
+# with the collector's default IR threshold (behaviors.wander_collect); to be refitted on a real robot.
+TANGENT_C_M = 0.13
 
 
 def wrap_angle_rad(angle_rad: float) -> float:
@@ -78,3 +81,8 @@ def ir_ring_index_to_frontal(ring_index: int) -> int | None:
     """Frontal IR number 1…8 of a ring index, or None for a rear sensor."""
     n = (4 - ring_index) % N_IR
     return n if 1 <= n <= 8 else None
+
+
+def tangent_corrected_m(d_raw_m: float, ir_number: int, c_m: float = TANGENT_C_M) -> float:
+    """Section 5.1's correction of a label for frontal IR ``ir_number`` (1..8): ``d_raw_m + c_m·tan|bearing|``."""
+    return d_raw_m + c_m * abs(math.tan(frontal_ir_bearing_rad(ir_number)))

@@ -8,7 +8,9 @@
   the distance still to go along the heading grows with the impact angle φ (the bearing of that IR):
   ``d = d_raw + c·tan|φ|``. Geometry of the B14 (body radius r = 0.178 m, stop at p ≈ 0.1 m from the wall)
   gives a remaining distance of ``(r + p)/cos φ − r`` ≈ 0.10 m at I4/I5 and 1.25 m at I1/I8 (the paper's
-  "10 cm … 120 cm"); matching the tangent law at I1/I8 gives c ≈ 0.23 m, hence the default 0.25 m.
+  "10 cm … 120 cm"); matching the tangent law at I1/I8 gives c ≈ 0.23 m for the paper's robot. The default
+  is ``drivers.geometry.TANGENT_C_M`` (0.13 m), the value the collector labels with, fitted against the
+  simulator's ground truth, so the dataset's ``d_m`` and these helpers agree.
 """
 
 from __future__ import annotations
@@ -19,9 +21,10 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
-from drivers.geometry import SONAR_MAX_RANGE_M, frontal_ir_bearing_rad
+from drivers.geometry import SONAR_MAX_RANGE_M, TANGENT_C_M, frontal_ir_bearing_rad
 
-DEFAULT_TANGENT_C_M = 0.25
+# One coefficient for the collector's labels and these helpers (drivers.geometry.TANGENT_C_M).
+DEFAULT_TANGENT_C_M = TANGENT_C_M
 
 _TAN_BY_IR = np.array([abs(math.tan(frontal_ir_bearing_rad(n))) for n in range(1, 9)])
 

@@ -283,6 +283,9 @@ class MappingSection:
     drift_radpm: float = setting(0.0, "constant-curvature odometry correction, rad per metre (0 = off)")
     virtual_max_sigma_m: float = setting(0.0, "virtual sensors: skip readings whose voters spread more than "
                                               "this (0 = paint every reading, as the paper)", ge=0)
+    virtual_sonar_gate: float = setting(0.0, "virtual sensors: validate each reading against its window's two centre "
+                                             "sonars within this many spreads and combine them (0 = off, as the "
+                                             "paper; b14d demo uses 1)", ge=0)
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,20 @@ of the voters' ranges between them)``. Measured on the simulator (the bench_mapl
 trained on 10,000 collected samples): the readings in the lower half of ``sigma_m`` have a median error of
 4.4 cm, all readings 6.1 cm; the spread is largest at 1-3 m, where the 3.5 x 2 m training room gives few labels. The
 mapper can paint only confident readings (:class:`b14d.mapper.MapperParams` ``virtual_max_sigma_m``; demo, bench).
+
+Sonar refinement (:func:`refine_with_sonar`, beyond the paper; off unless ``virtual_sonar_gate`` is set): the network
+knows *whether* a pattern of eight sonars means a wall at about ``r``, but answers in range bins (12-30 cm wide
+beyond 0.5 m) learnt from noisy labels, while the two sonars at the centre of its window, when they heard the
+wall itself, measure it to a few centimetres. So each virtual reading is checked against ``c = min`` of those
+two sonars, as a Kalman filter validates a measurement by its innovation: when ``|c - r| <= k · max(sigma,
+5 cm)``, the sonar is taken as a measurement of the same wall and the two are combined by inverse variance
+(sonar spread ``SONAR_SIGMA_M``), which mostly keeps the sonar's value and shrinks ``sigma``; otherwise (the
+sonar missed the wall, heard a second bounce or another robot's ping) the network's answer stands. Measured
+(40 recordings of the paper's 2.25 m run, voters trained on three independently collected 10,000-sample sets,
+``k = 1``, confidence gate 0.2 m): the fused map beat raw sonar on both cell accuracy and wall coverage in 29, 38
+and 40 of the 40 runs, against 9, 15 and 28 without it; the median error along the axis hardly changes (5.6-6.3
+cm either way): what changes is that walls the centre sonars heard are painted sharp and confident, so the
+confidence gate lets them through.
 """
 
 from __future__ import annotations
@@ -60,6 +74,39 @@ class FusionParams:
     d_max_m: float = 3.25
     n_bins: int = 20
     seed: int = 0
+
+
+SONAR_SIGMA_M = 0.04  # spread of a sonar reading that heard the wall itself (sim: 1.6 cm < 0.5 m, ~5 cm at 1 m)
+_GATE_FLOOR_M = 0.05  # the validation window never narrower than this (a confident network is still binned)
+_NET_FLOOR_M = 0.02  # inverse-variance weights never from a spread below this
+
+
+def refine_with_sonar(
+    ring_ranges_m: npt.ArrayLike, ranges_m: npt.ArrayLike, sigma_m: npt.ArrayLike, gate_k: float,
+    sonar_sigma_m: float = SONAR_SIGMA_M,
+) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64], npt.NDArray[np.bool_]]:
+    """Validate the 16 virtual readings against their windows' centre sonars (module docstring).
+
+    ``ring_ranges_m``: the 16 ring-ordered sonar ranges the readings were predicted from; ``ranges_m``/``sigma_m``:
+    :meth:`VirtualSensors.predict_with_sigma`. Returns the refined ranges, their spreads and which readings took
+    the sonar's measurement. ``gate_k`` 0 accepts nothing (the network's readings unchanged).
+    """
+    if not (math.isfinite(gate_k) and gate_k >= 0):
+        raise ValueError(f"gate_k must be a finite number >= 0, got {gate_k!r}")
+    ring = np.asarray(ring_ranges_m, dtype=np.float64)
+    r = np.asarray(ranges_m, dtype=np.float64)
+    sigma = np.asarray(sigma_m, dtype=np.float64)
+    if ring.shape != (N_SONARS,) or r.shape != (N_SONARS,) or sigma.shape != (N_SONARS,):
+        raise ValueError(f"expected 16 sonar ranges, 16 virtual ranges and 16 spreads, got {ring.shape}, "
+                         f"{r.shape}, {sigma.shape}")
+    centre = np.fmin(ring[WINDOWS[:, 3]], ring[WINDOWS[:, 4]])  # fmin: a NaN (never read) sonar does not count
+    accepted = np.isfinite(centre) & (centre > 0) & (np.abs(centre - r) <= gate_k * np.maximum(sigma, _GATE_FLOOR_M))
+    w_net = 1.0 / np.maximum(sigma, _NET_FLOOR_M) ** 2
+    w_sonar = 1.0 / sonar_sigma_m**2
+    combined = (w_net * r + w_sonar * np.where(accepted, centre, 0.0)) / (w_net + w_sonar)
+    out_r = np.where(accepted, combined, r)
+    out_sigma = np.where(accepted, np.sqrt(1.0 / (w_net + w_sonar)), sigma)
+    return out_r, out_sigma, accepted
 
 
 class VirtualSensors:

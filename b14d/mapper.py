@@ -21,7 +21,9 @@ same* code:
   correct them). With ``virtual_max_sigma_m`` set (``VIRTUAL_MAX_SIGMA_M``), readings whose predictive spread
   (:meth:`b14d.fusion.VirtualSensors.predict_with_sigma`) exceeds it are not painted: mostly the 1-3 m readings
   the small training room hardly covers (bench_maplive, whole wander, 10,000-sample model: median error 0.18 m
-  at 1-2 m and 0.80 m at 2-3 m true range, against 0.08 m under 1 m).
+  at 1-2 m and 0.80 m at 2-3 m true range, against 0.08 m under 1 m). With ``virtual_sonar_gate`` set
+  (``VIRTUAL_SONAR_GATE``), each virtual reading is first validated against the centre sonars of its window
+  (:func:`b14d.fusion.refine_with_sonar`) — before the confidence gate, which a refined reading then passes.
 * :class:`Mapper` — the daemon component (observer + event sink + tasks + RPC commands): decisions in the loop
   thread, painting, learning and file writing in ONE worker thread (a single-thread executor keeps them in
   order and off the event loop), publication in the loop thread.
@@ -53,7 +55,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import numpy.typing as npt
 
-from b14d.fusion import VIRTUAL_BEARINGS_RAD, WINDOWS, OnlineFusion, VirtualSensors
+from b14d.fusion import VIRTUAL_BEARINGS_RAD, WINDOWS, OnlineFusion, VirtualSensors, refine_with_sonar
 from drivers.clock import Clock
 from drivers.geometry import B14_RING_RADIUS_M, N_SONARS, ring_bearings_rad, ring_to_dataset_order, wrap_angle_rad
 from drivers.types import Odometry, SonarScan
@@ -64,6 +66,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "VIRTUAL_MAX_SIGMA_M",
+    "VIRTUAL_SONAR_GATE",
     "MapPainter",
     "Mapper",
     "MapperParams",
@@ -82,6 +85,7 @@ RING_BEARINGS_RAD = ring_bearings_rad()
 _CENTRE_SONARS = WINDOWS[:, 3:5]
 
 VIRTUAL_MAX_SIGMA_M = 0.2  # the confidence gate of the demo and the benchmark (module docstring)
+VIRTUAL_SONAR_GATE = 1.0  # the demo's and the benchmark's sonar validation gate, in sigmas (b14d.fusion)
 
 PNG_PATH_SCANS = 300  # the path drawn in save_map's PNG: the most recent integrations only
 
@@ -112,6 +116,9 @@ class MapperParams:
     # None (default, the paper's rule): paint every virtual reading. ``b14d demo`` and bench_maplive use
     # VIRTUAL_MAX_SIGMA_M: a model that learnt little (or inputs unlike its training set) then paints nothing.
     virtual_max_sigma_m: float | None = None
+    # 0 (default, the paper's rule): the network's readings as they are. ``b14d demo`` and bench_maplive use
+    # VIRTUAL_SONAR_GATE: validate each reading against its window's centre sonars (b14d.fusion.refine_with_sonar).
+    virtual_sonar_gate: float = 0.0
     virtual_beam_half_width_rad: float = 0.10
     virtual_occupied_radial_sigma_m: float = 0.03
     virtual_occupied_angular_sigma_rad: float = 0.05
@@ -129,6 +136,9 @@ class MapperParams:
             raise ValueError(f"mapping.drift_radpm must be finite, got {self.drift_radpm!r}")
         if not (math.isfinite(self.ring_radius_m) and self.ring_radius_m >= 0):
             raise ValueError(f"mapping.ring_radius_m must be >= 0, got {self.ring_radius_m!r}")
+        if not (math.isfinite(self.virtual_sonar_gate) and self.virtual_sonar_gate >= 0):
+            raise ValueError(
+                f"mapping.virtual_sonar_gate must be a finite number >= 0, got {self.virtual_sonar_gate!r}")
         if self.virtual_max_sigma_m is not None and not self.virtual_max_sigma_m > 0:
             raise ValueError(f"mapping.virtual_max_sigma_m must be > 0 or None, got {self.virtual_max_sigma_m!r}")
         self.virtual_sensor_model()  # validates the virtual model's fields (ValueError naming the field)
@@ -247,6 +257,8 @@ class MapPainter:
         if self.fused is None:
             self.fused = self._new_grid(self.virtual_max_range_m(sensors), self.params.virtual_sensor_model())
         ranges, sigma = sensors.predict_with_sigma(scan.ranges_m)
+        if self.params.virtual_sonar_gate > 0:
+            ranges, sigma, _ = refine_with_sonar(scan.ranges_m, ranges, sigma, self.params.virtual_sonar_gate)
         paint = scan.fresh[_CENTRE_SONARS].any(axis=1)
         if self.params.virtual_max_sigma_m is not None:
             paint &= sigma <= self.params.virtual_max_sigma_m
@@ -600,6 +612,7 @@ def params_from_config(cfg: Any) -> MapperParams:
         max_range_m=cfg.base.sonar_max_range_m, min_travel_m=m.min_travel_m, min_turn_rad=m.min_turn_rad,
         period_s=m.period_s, grid_hz=m.grid_hz, drift_radpm=m.drift_radpm,
         virtual_max_sigma_m=m.virtual_max_sigma_m if m.virtual_max_sigma_m > 0 else None,
+        virtual_sonar_gate=m.virtual_sonar_gate,
     )
 
 

@@ -40,7 +40,7 @@ import numpy.typing as npt
 
 from b14d.artmap import VotingARTMAP
 from b14d.fusion import VIRTUAL_BEARINGS_RAD, FusionParams, OnlineFusion, VirtualSensors
-from b14d.mapper import VIRTUAL_MAX_SIGMA_M, MapPainter, Mapper, MapperParams, Scan
+from b14d.mapper import VIRTUAL_MAX_SIGMA_M, VIRTUAL_SONAR_GATE, MapPainter, Mapper, MapperParams, Scan
 from b14d.replay import paint_scans
 from drivers.geometry import B14_RING_RADIUS_M, ring_bearings_rad
 from drivers.types import Odometry, SonarScan
@@ -204,7 +204,7 @@ async def _collect(tmp: Path, sim_s: float) -> Collected:
     sink, wander = install(daemon, None, WanderCollectParams(seed=7))
     segs_odom, _ = truth_in_odom_frame("bu-lab")
     params = MapperParams(drift_radpm=DEFAULT_DRIFT_RADPM, virtual_max_sigma_m=VIRTUAL_MAX_SIGMA_M,
-                          **grid_geometry(segs_odom, 0.05))
+                          virtual_sonar_gate=VIRTUAL_SONAR_GATE, **grid_geometry(segs_odom, 0.05))
     fusion = OnlineFusion(FusionParams(min_samples=10**9))  # learn, but keep the live map on raw sonar
     mapper = Mapper(daemon.clock, daemon.publish, params, fusion=fusion)
     truth_t: list[float] = []
@@ -355,7 +355,80 @@ def _pruned(model: VotingARTMAP, min_count: int) -> VotingARTMAP:
     return other
 
 
-WARMUP_SAMPLES = 5000
+WARMUP_SAMPLES = 10_000  # as b14d demo (DEFAULT_WARMUP_SAMPLES) and the paper's 10,167-sample set
+PAPER_RUN_SEEDS = range(20)
+
+
+def _paper_run(tmp: Path, seed: int) -> list[Scan]:
+    """One lock-step recording of the paper's run (demo's 2.25 m straight drive) on ``sim://bu-lab?seed=S``.
+
+    The scans come from the live :class:`Mapper`'s integration rule with the demo's drift correction, their
+    poses anchored at the true start as in ``b14d demo``.
+    """
+    from b14d.commands.demo import _visualization_run, grid_geometry
+    from drivers.sim import lockstep
+    from drivers.sim.world import load_world
+
+    url = f"sim://bu-lab?speed=max&seed={seed}"
+
+    async def main() -> list[Scan]:
+        from drivers.transport import clock_for_url
+
+        daemon = _daemon(tmp, url, clock=clock_for_url(url))
+        segs, _ = load_world("bu-lab").segment_array()
+        from b14d.commands.demo import DEFAULT_DRIFT_RADPM
+
+        mapper = Mapper(daemon.clock, daemon.publish,
+                        MapperParams(drift_radpm=DEFAULT_DRIFT_RADPM, **grid_geometry(segs, 0.05)))
+        mapper.attach(daemon)
+        box: list[Any] = []
+
+        async def drive() -> None:
+            await daemon.ready.wait()
+            box.append(await _visualization_run(daemon, mapper))
+            daemon.request_stop()
+
+        daemon.add_task("drive", drive)
+        await daemon.run()
+        vis = box[0]
+        scans: list[Scan] = vis.anchored(
+            [s for s in mapper.history if vis.first_index <= s.index <= vis.last_index])
+        return scans
+
+    return lockstep.run(main())
+
+
+def bench_paper_runs(tmp: Path, models: list[tuple[str, VotingARTMAP]]) -> None:
+    """Raw vs fused on many recordings of the paper's run (one per simulator seed): means and win counts."""
+    from b14d.commands.demo import grid_geometry
+    from drivers.sim.world import load_world
+
+    segs, _ = load_world("bu-lab").segment_array()
+    t0 = time.monotonic()
+    runs = [_paper_run(tmp, seed) for seed in PAPER_RUN_SEEDS]
+    print(f"quality over {len(runs)} recordings of the paper's 2.25 m run (sim seeds {PAPER_RUN_SEEDS.start}-"
+          f"{PAPER_RUN_SEEDS.stop - 1}, {sum(map(len, runs)) / len(runs):.0f} scans each, lock-step, "
+          f"{time.monotonic() - t0:.0f} s wall); demo's grid and confidence gate "
+          f"(virtual_max_sigma_m {VIRTUAL_MAX_SIGMA_M}), tolerance 1 cell; sonar validation gate "
+          f"{VIRTUAL_SONAR_GATE:g} sigma (the demo's) and off (the paper's virtual sensors):")
+    print(f"    {'model':<28} {'gate':>4}  {'raw acc':>7} {'raw cov':>7}   {'fused acc':>9} {'fused cov':>9}   "
+          "runs where fused is better on both")
+    for name, model in models:
+        sensors = VirtualSensors(model, OnlineFusion().bins)
+        for gate in (VIRTUAL_SONAR_GATE, 0.0):
+            params = MapperParams(virtual_max_sigma_m=VIRTUAL_MAX_SIGMA_M, virtual_sonar_gate=gate,
+                                  **grid_geometry(segs, 0.05))
+            rows = []
+            for scans in runs:
+                painter = paint_scans(scans, params, sensors=sensors)
+                assert painter.fused is not None
+                qr, qf = map_quality(painter.raw, segs), map_quality(painter.fused, segs)
+                rows.append((qr.cell_accuracy, qr.wall_coverage, qf.cell_accuracy, qf.wall_coverage))
+            a = np.array(rows)
+            wins = int(np.sum((a[:, 2] > a[:, 0]) & (a[:, 3] > a[:, 1])))
+            m = a.mean(axis=0)
+            print(f"    {name:<28} {gate:4g}  {m[0]:7.3f} {m[1]:7.3f}   {m[2]:9.3f} {m[3]:9.3f}   {wins}/{len(runs)}"
+                  f"  (mean better on both: {'yes' if m[2] > m[0] and m[3] > m[1] else 'NO'})")
 
 
 def _warmup_dataset(tmp: Path, samples: int = WARMUP_SAMPLES) -> str:
@@ -376,5 +449,6 @@ def main() -> None:
         collected = asyncio.run(_collect(Path(tmp), QUALITY_SIM_S))
         print(f"(collection run: {QUALITY_SIM_S:.0f} simulated s in {time.monotonic() - t0:.0f} s wall)")
         dataset = os.environ.get("B14D_MAPLIVE_DATASET") or _warmup_dataset(Path(tmp))
+        bench_paper_runs(Path(tmp), [(f"online {collected.samples}", collected.model), _dataset_model(dataset)])
         bench_quality(collected, dataset)
     bench_latency(collected.model)

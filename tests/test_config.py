@@ -85,6 +85,7 @@ def test_load_file_and_overrides(tmp_path: Path) -> None:
         ({"wander": {"speed_mps": "fast"}}, "wander", "speed_mps"),
         ({"wander": {"speed_mps": -1.0}}, "wander", "speed_mps"),
         ({"collect": {"dataset": 3}}, "collect.dataset", ""),
+        ({"mapping": {"virtual_sonar_gate": -0.5}}, "mapping.virtual_sonar_gate", ">= 0"),
     ],
 )
 def test_bad_keys_are_named(data: dict[str, object], key: str, fragment: str) -> None:

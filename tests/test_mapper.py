@@ -311,5 +311,48 @@ def test_fused_grid_uses_the_narrow_virtual_model_and_the_confidence_gate() -> N
     assert np.array_equal(strict.raw.values, painted.raw.values)
     with pytest.raises(ValueError, match="virtual_max_sigma_m"):
         MapperParams(virtual_max_sigma_m=0.0)
+    with pytest.raises(ValueError, match="virtual_sonar_gate"):
+        MapperParams(virtual_sonar_gate=-1.0)
+
+
+def test_sonar_gate_paints_the_centre_sonars_reading_where_it_agrees_with_the_network() -> None:
+    """Virtual sensors that answer 1.2 m +- 0.2 m everywhere; the two front sonars read 1.35 m, inside a 1-sigma
+    gate: with the gate the fused grid's obstacle ahead sits at the sonars' range, without it at 1.2 m."""
+    from b14d.fusion import VirtualSensors, refine_with_sonar
+    from b14d.mapper import Scan
+
+    class Fixed(VirtualSensors):
+        def predict_with_sigma(self, ring_ranges_m: Any) -> Any:
+            return np.full(16, 1.2), np.full(16, 0.2)
+
+    base = _trained_sensors()
+    sensors = Fixed(base.model, base.bins)
+    ring = np.full(16, 6.0)
+    ring[[0, 15]] = 1.35  # the two sonars either side of the heading: virtual sensor 0's centre pair
+    scan = Scan(0, 0.0, (0.0, 0.0, 0.0), ring, np.ones(16, dtype=np.bool_))
+    geometry = {"width_m": 4.0, "height_m": 4.0, "origin_m": (-2.0, -2.0)}
+    plain = paint_scans([scan], MapperParams(**geometry), sensors=sensors).fused
+    gated = paint_scans([scan], MapperParams(virtual_sonar_gate=1.0, **geometry), sensors=sensors).fused
+    assert plain is not None and gated is not None
+    r_ref, _, accepted = refine_with_sonar(ring, np.full(16, 1.2), np.full(16, 0.2), 1.0)
+    assert accepted[0] and 1.34 < r_ref[0] < 1.35
+    row = gated.world_to_cell(0.0, 0.0)[1]
+
+    def peak_x_m(grid: Any) -> float:
+        xs = [grid.cell_to_world(c, row)[0] for c in range(grid.width)]
+        ahead = [(grid.values[row, c], xs[c]) for c in range(grid.width) if xs[c] > 0.5]
+        return float(max(ahead)[1])
+
+    ring_r = MapperParams().ring_radius_m
+    assert peak_x_m(plain) == pytest.approx(ring_r + 1.2, abs=0.03)
+    assert peak_x_m(gated) == pytest.approx(ring_r + r_ref[0], abs=0.03)
     with pytest.raises(ValueError, match="beam_half_width_rad"):
         MapperParams(virtual_beam_half_width_rad=2.0)
+
+
+def test_sonar_gate_comes_from_the_config() -> None:
+    from b14d.config import parse_config
+    from b14d.mapper import params_from_config
+
+    assert params_from_config(parse_config({})).virtual_sonar_gate == 0.0  # off by default: the paper's sensors
+    assert params_from_config(parse_config({"mapping": {"virtual_sonar_gate": 1.0}})).virtual_sonar_gate == 1.0

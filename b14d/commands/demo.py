@@ -14,9 +14,11 @@ it leaves under ``runs/<timestamp>/``:
   built side by side from the same scans (the fused one through the final model), the true walls in green;
 * ``summary.txt`` — the run's figures and the map-quality table against the simulator's ground truth.
 
-``--pretrain DATASET.csv`` first teaches the voters a dataset collected beforehand (``b14d collect --samples
-10000``): the paper's maps (figures 10-11) came from the network trained on its whole 10,167-sample data set,
-while a demo of the default length learns only the ~1,000 samples of its own run.
+Before the live run the demo collects ``--warmup-samples`` (default 10,000) lock-step into ``dataset.csv`` and
+teaches them to the voters: the paper's maps (figures 10-11) came from the network trained on its whole
+10,167-sample data set, while the live run of the default length adds only ~1,000 samples of its own; with
+5,000 the fused map beat raw sonar on both measures in only 35-50 % of the recordings (README).
+``--pretrain DATASET.csv`` teaches a dataset collected beforehand (``b14d collect --samples 10000``) instead.
 
 If the default telemetry/command ports are taken, the demo says so and uses ``ipc://`` endpoints in the run
 directory instead (``--pub``/``--rpc`` choose others).
@@ -46,7 +48,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SPEED = 20.0
 DEFAULT_SIM_SECONDS = 2400.0
 DEFAULT_MIN_SAMPLES = 300
-DEFAULT_WARMUP_SAMPLES = 5000
+DEFAULT_WARMUP_SAMPLES = 10_000  # the paper trained its maps on 10,167 samples; 5,000 were not enough (README)
 DEFAULT_DRIFT_RADPM = -0.03  # the simulated floor veers right 0.03 rad/m (paper section 4.2's correction)
 WORLD = "bu-lab"
 PATH_SHOWN_S = 60.0
@@ -252,7 +254,7 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     from b14d.config import ConfigError, parse_config
     from b14d.dataset import DatasetWriter
     from b14d.fusion import FusionParams, OnlineFusion
-    from b14d.mapper import VIRTUAL_MAX_SIGMA_M, Mapper, MapperParams
+    from b14d.mapper import VIRTUAL_MAX_SIGMA_M, VIRTUAL_SONAR_GATE, Mapper, MapperParams
     from b14d.runtime import Daemon
     from b14d.session import SessionRecorder
 
@@ -260,9 +262,10 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     for note in notes:
         print(note)
     segments, circles = truth_in_odom_frame(WORLD)
-    # The fused map paints only confident virtual readings (b14d.mapper module docstring).
+    # The fused map paints only confident virtual readings, validated against their centre sonars (b14d.mapper
+    # module docstring).
     params = MapperParams(resolution_m=0.05, drift_radpm=args.drift, virtual_max_sigma_m=VIRTUAL_MAX_SIGMA_M,
-                          **grid_geometry(segments, 0.05))
+                          virtual_sonar_gate=VIRTUAL_SONAR_GATE, **grid_geometry(segments, 0.05))
     cfg_table: dict[str, Any] = {
         "base": {"url": f"sim://{WORLD}?speed={args.speed:g}&seed={args.seed}"},
         "zmq": {"pub": pub, "rpc": rpc},

@@ -256,10 +256,11 @@ def _with_poses(scans: list[Scan], poses: list[tuple[float, float, float]]) -> l
     return [dataclasses.replace(s, pose=p) for s, p in zip(scans, poses, strict=True)]
 
 
-def _quality_rows(painter: MapPainter, segs: npt.NDArray[np.float64], tol: int) -> list[tuple[str, Any]]:
-    rows = [("raw", map_quality(painter.raw, segs, tolerance_cells=tol))]
+def _quality_rows(painter: MapPainter, segs: npt.NDArray[np.float64], tol: int,
+                  seed: tuple[float, float]) -> list[tuple[str, Any]]:
+    rows = [("raw", map_quality(painter.raw, segs, tolerance_cells=tol, free_space_seed_m=seed))]
     if painter.fused is not None:
-        rows.append(("fused", map_quality(painter.fused, segs, tolerance_cells=tol)))
+        rows.append(("fused", map_quality(painter.fused, segs, tolerance_cells=tol, free_space_seed_m=seed)))
     return rows
 
 
@@ -298,16 +299,18 @@ def bench_quality(c: Collected, dataset: str | None = None) -> None:
           " the paper's recording (a straight drive after training, odometry anchored at the true start)")
     print(f"    {'scans/poses':<12} {'comb':<6} {'paint':<7} {'pr':>2} {'tol':>3}   {'raw acc':>7} {'raw cov':>7}   "
           f"{'fused acc':>9} {'fused cov':>9}   fused better on both?")
-    sets = [("wander/odom", c.scans, c.params, segs_odom), ("wander/true", true_scans, world_params, c.world_segments)]
+    start_xy = (c.start[0], c.start[1])
+    sets = [("wander/odom", c.scans, c.params, segs_odom, (0.0, 0.0)),
+            ("wander/true", true_scans, world_params, c.world_segments, start_xy)]
     if c.vis_scans:
-        sets.append(("2.25m run", c.vis_scans, world_params, c.world_segments))
+        sets.append(("2.25m run", c.vis_scans, world_params, c.world_segments, start_xy))
     models: list[tuple[str, VotingARTMAP]] = [(f"online {c.samples}", c.model)]
     if dataset:
         models.append(_dataset_model(dataset))
     for mname, base_model in models:
         print(f"    -- model: {mname} samples ('virtual' = the mapper's virtual-sensor model and confidence gate,"
               " 'paper' = the raw sonar's model, every reading)")
-        for poses, scans, params, segs in sets:
+        for poses, scans, params, segs, seed in sets:
             for comb, prune, paint in (("median", 0, "virtual"), ("median", 0, "paper"), ("mean", 0, "virtual"),
                                        ("median", 2, "virtual")):
                 model = _combined(base_model, comb)
@@ -318,7 +321,7 @@ def bench_quality(c: Collected, dataset: str | None = None) -> None:
                     virtual_occupied_radial_sigma_m=0.05, virtual_occupied_angular_sigma_rad=0.12)
                 painter = paint_scans(scans, pp, sensors=VirtualSensors(model, OnlineFusion().bins))
                 for tol in (1, 2):
-                    (_, qr), (_, qf) = _quality_rows(painter, segs, tol)
+                    (_, qr), (_, qf) = _quality_rows(painter, segs, tol, seed)
                     better = qf.cell_accuracy > qr.cell_accuracy and qf.wall_coverage > qr.wall_coverage
                     print(f"    {poses:<12} {comb:<6} {paint:<7} {prune:>2} {tol:>3}   {qr.cell_accuracy:7.3f} "
                           f"{qr.wall_coverage:7.3f}   {qf.cell_accuracy:9.3f} {qf.wall_coverage:9.3f}   "
@@ -403,13 +406,16 @@ def bench_paper_runs(tmp: Path, models: list[tuple[str, VotingARTMAP]]) -> None:
     from b14d.commands.demo import grid_geometry
     from drivers.sim.world import load_world
 
-    segs, _ = load_world("bu-lab").segment_array()
+    world = load_world("bu-lab")
+    segs, _ = world.segment_array()
+    seed = (world.start[0], world.start[1])  # the room's free space: reachable from the start
     t0 = time.monotonic()
-    runs = [_paper_run(tmp, seed) for seed in PAPER_RUN_SEEDS]
+    runs = [_paper_run(tmp, sim_seed) for sim_seed in PAPER_RUN_SEEDS]
     print(f"quality over {len(runs)} recordings of the paper's 2.25 m run (sim seeds {PAPER_RUN_SEEDS.start}-"
           f"{PAPER_RUN_SEEDS.stop - 1}, {sum(map(len, runs)) / len(runs):.0f} scans each, lock-step, "
           f"{time.monotonic() - t0:.0f} s wall); demo's grid and confidence gate "
-          f"(virtual_max_sigma_m {VIRTUAL_MAX_SIGMA_M}), tolerance 1 cell; sonar validation gate "
+          f"(virtual_max_sigma_m {VIRTUAL_MAX_SIGMA_M}), tolerance 1 cell, free cells right only inside the room; "
+          "sonar validation gate "
           f"{VIRTUAL_SONAR_GATE:g} sigma (the demo's) and off (the paper's virtual sensors):")
     print(f"    {'model':<28} {'gate':>4}  {'raw acc':>7} {'raw cov':>7}   {'fused acc':>9} {'fused cov':>9}   "
           "runs where fused is better on both")
@@ -422,13 +428,17 @@ def bench_paper_runs(tmp: Path, models: list[tuple[str, VotingARTMAP]]) -> None:
             for scans in runs:
                 painter = paint_scans(scans, params, sensors=sensors)
                 assert painter.fused is not None
-                qr, qf = map_quality(painter.raw, segs), map_quality(painter.fused, segs)
-                rows.append((qr.cell_accuracy, qr.wall_coverage, qf.cell_accuracy, qf.wall_coverage))
+                qr, qf = (map_quality(g, segs, free_space_seed_m=seed) for g in (painter.raw, painter.fused))
+                qr_open, qf_open = map_quality(painter.raw, segs), map_quality(painter.fused, segs)
+                rows.append((qr.cell_accuracy, qr.wall_coverage, qf.cell_accuracy, qf.wall_coverage,
+                             qr_open.cell_accuracy, qf_open.cell_accuracy))
             a = np.array(rows)
             wins = int(np.sum((a[:, 2] > a[:, 0]) & (a[:, 3] > a[:, 1])))
+            wins_open = int(np.sum((a[:, 5] > a[:, 4]) & (a[:, 3] > a[:, 1])))
             m = a.mean(axis=0)
             print(f"    {name:<28} {gate:4g}  {m[0]:7.3f} {m[1]:7.3f}   {m[2]:9.3f} {m[3]:9.3f}   {wins}/{len(runs)}"
-                  f"  (mean better on both: {'yes' if m[2] > m[0] and m[3] > m[1] else 'NO'})")
+                  f"  (mean better on both: {'yes' if m[2] > m[0] and m[3] > m[1] else 'NO'}; free behind walls "
+                  f"counted right: acc {m[4]:.3f} vs {m[5]:.3f}, {wins_open}/{len(runs)})")
 
 
 def _warmup_dataset(tmp: Path, samples: int = WARMUP_SAMPLES) -> str:

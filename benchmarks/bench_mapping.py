@@ -135,14 +135,15 @@ def bench_quality() -> None:
     smooth = mats == 0
     bearings = ring_bearings_rad()
     path = [(0.6 + 2.25 * k / 36, 0.6, 0.0) for k in range(37)]
-    print("\nmap quality, the paper's run (2.25 m straight across bu-lab, 37 rings), 5 cm grid, tolerance 1 cell")
+    print("\nmap quality, the paper's run (2.25 m straight across bu-lab, 37 rings), 5 cm grid, tolerance 1 cell, "
+          "free cells right only inside the room")
     for sensor in ("sonar-like cone echo", "ideal axis range"):
         readings = [ring_readings(segs, smooth, p, bearings, sonar=sensor.startswith("sonar")) for p in path]
         for model in (GaussianSensorModel(), LogOddsSensorModel()):
             grid = OccupancyGrid(4.5, 3.0, 0.05, origin_m=(-0.5, -0.5), model=model)
             for pose, ranges in zip(path, readings, strict=True):
                 grid.integrate(pose, ranges, bearings, B14_RING_RADIUS_M)
-            q = map_quality(grid, segs)
+            q = map_quality(grid, segs, free_space_seed_m=(0.6, 0.6))
             print(f"  {sensor:22s} {type(model).__name__:20s} {q.as_row()}")
 
 

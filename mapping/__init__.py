@@ -14,7 +14,7 @@
 from mapping.drift import DriftCorrector, correct_drift
 from mapping.export import MapFile, MapFileError, encode_png, read_map_yaml, render_map, save_map, write_png
 from mapping.grid import OccupancyGrid
-from mapping.quality import MapQuality, map_quality, rasterize_truth, score_cells
+from mapping.quality import MapQuality, map_quality, rasterize_truth, reachable_free_space, score_cells
 from mapping.sensor_models import GaussianSensorModel, LogOddsSensorModel, SensorModel
 
 __all__ = [
@@ -30,6 +30,7 @@ __all__ = [
     "encode_png",
     "map_quality",
     "rasterize_truth",
+    "reachable_free_space",
     "read_map_yaml",
     "render_map",
     "save_map",

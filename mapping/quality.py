@@ -11,12 +11,17 @@ observed with a value below ``free_below`` (by default: the value's sign). Score
 
 * **cell accuracy** — over classified cells, the fraction classified right: an occupied cell is right when a
   truth-occupied cell lies within ``tolerance_cells`` (Chebyshev distance; sonar blurs a wall over a cell or
-  two, and the paper's figures are judged the same way), a free cell is right when it is not truth-occupied;
+  two, and the paper's figures are judged the same way), a free cell is right when it is not truth-occupied
+  and, with ``free_space_seed_m`` given, lies in the free space reachable from that point (4-connected flood fill
+  through the cells that are not truth-occupied): free space painted *behind* a wall — paper 000's "horns",
+  which "wrongly indicate free space", and its illusory holes in corners — is then an error, as it is for a
+  robot planning a path through it. Without a seed every cell off the walls counts as free (an open world);
 * **wall coverage** — the fraction of truth wall cells with a cell classified occupied within
   ``tolerance_cells``;
 * also ``occupied_precision`` and ``free_accuracy`` (the two halves of the accuracy) and
   ``observed_wall_coverage`` (coverage over the wall cells that have an observed cell within tolerance, i.e.
-  discounting walls the robot never looked at).
+  discounting walls the robot never looked at) and ``leaked_free_cells`` (free cells outside the reachable
+  free space; 0 without a seed).
 """
 
 from __future__ import annotations
@@ -25,6 +30,7 @@ import math
 from dataclasses import dataclass
 from typing import TypedDict, Unpack
 
+import numba
 import numpy as np
 import numpy.typing as npt
 
@@ -43,13 +49,14 @@ class MapQuality:
     classified_cells: int
     occupied_cells: int
     truth_wall_cells: int
+    leaked_free_cells: int = 0
 
     def as_row(self) -> str:
         """One line for a table: accuracy, coverage, precision, free accuracy, counts."""
         return (
             f"acc {self.cell_accuracy:6.3f}  cover {self.wall_coverage:6.3f}  occ-prec {self.occupied_precision:6.3f}"
             f"  free-acc {self.free_accuracy:6.3f}  seen-cover {self.observed_wall_coverage:6.3f}"
-            f"  cells {self.classified_cells}"
+            f"  cells {self.classified_cells}  leaked {self.leaked_free_cells}"
         )
 
 
@@ -108,6 +115,45 @@ def dilate(mask: npt.NDArray[np.bool_], cells: int) -> npt.NDArray[np.bool_]:
     return out
 
 
+@numba.njit(cache=True)
+def _flood_fill(blocked: npt.NDArray[np.bool_], row: int, col: int) -> npt.NDArray[np.bool_]:  # pragma: no cover
+    """Cells 4-connected to ``(row, col)`` through cells that are not ``blocked`` (the start included)."""
+    rows, cols = blocked.shape
+    reached = np.zeros((rows, cols), dtype=np.bool_)
+    stack = np.empty(rows * cols, dtype=np.int64)
+    reached[row, col] = True
+    stack[0] = row * cols + col
+    top = 1
+    while top > 0:
+        top -= 1
+        r, c = divmod(stack[top], cols)
+        for dr, dc in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            nr, nc = r + dr, c + dc
+            if 0 <= nr < rows and 0 <= nc < cols and not reached[nr, nc] and not blocked[nr, nc]:
+                reached[nr, nc] = True
+                stack[top] = nr * cols + nc
+                top += 1
+    return reached
+
+
+def reachable_free_space(
+    truth_occupied: npt.NDArray[np.bool_], origin_m: tuple[float, float], resolution_m: float,
+    seed_m: tuple[float, float],
+) -> npt.NDArray[np.bool_]:
+    """The truly free cells: those reachable from ``seed_m`` (world, metres) without crossing a truth-occupied cell.
+
+    Raises ``ValueError`` when the seed lies outside the grid or on a truth-occupied cell.
+    """
+    rows, cols = truth_occupied.shape
+    col = math.floor((seed_m[0] - origin_m[0]) / resolution_m)
+    row = math.floor((seed_m[1] - origin_m[1]) / resolution_m)
+    if not (0 <= row < rows and 0 <= col < cols):
+        raise ValueError(f"free_space_seed_m {seed_m!r} is outside the grid")
+    if truth_occupied[row, col]:
+        raise ValueError(f"free_space_seed_m {seed_m!r} lies on a wall or obstacle")
+    return np.asarray(_flood_fill(np.ascontiguousarray(truth_occupied), row, col), dtype=np.bool_)
+
+
 def _ratio(num: int, den: int) -> float:
     return num / den if den else math.nan
 
@@ -119,6 +165,7 @@ class ScoreOptions(TypedDict, total=False):
     tolerance_cells: int
     occupied_above: float
     free_below: float
+    free_space_seed_m: tuple[float, float] | None
 
 
 def map_quality(
@@ -139,14 +186,18 @@ def score_cells(  # noqa: PLR0917
     tolerance_cells: int = 1,
     occupied_above: float = 0.0,
     free_below: float = 0.0,
+    free_space_seed_m: tuple[float, float] | None = None,
 ) -> MapQuality:
     """Score cell arrays in grid order (``values`` in [-1, 1], ``observed`` bool, same shape) against the truth.
 
     A cell is classified occupied when observed and ``value > occupied_above``, free when observed and
     ``value < free_below`` (defaults: the sign of the value; cells at exactly 0 are unclassified).
+    ``free_space_seed_m``: a point of the free space (e.g. where the robot started); free cells not reachable
+    from it count as wrong (module docstring).
 
     Raises:
-        ValueError: shapes differ, a negative tolerance, or ``free_below > occupied_above``.
+        ValueError: shapes differ, a negative tolerance, ``free_below > occupied_above``, or a seed outside the
+        grid or on a wall.
     """
     if values.shape != observed.shape or values.ndim != 2:
         raise ValueError(f"score_cells: values {values.shape} and observed {observed.shape} must be equal 2-D shapes")
@@ -160,7 +211,11 @@ def score_cells(  # noqa: PLR0917
     free = observed & (values < free_below)
     near_truth = dilate(truth_occ, tolerance_cells)
     occ_right = int(np.count_nonzero(occ & near_truth))
-    free_right = int(np.count_nonzero(free & ~truth_occ))
+    truly_free = ~truth_occ
+    if free_space_seed_m is not None:
+        truly_free = reachable_free_space(truth_occ, origin_m, resolution_m, free_space_seed_m)
+    free_right = int(np.count_nonzero(free & truly_free))
+    leaked = int(np.count_nonzero(free & ~truly_free & ~truth_occ))
     n_occ = int(np.count_nonzero(occ))
     n_free = int(np.count_nonzero(free))
     n_wall = int(np.count_nonzero(wall))
@@ -175,4 +230,5 @@ def score_cells(  # noqa: PLR0917
         classified_cells=n_occ + n_free,
         occupied_cells=n_occ,
         truth_wall_cells=n_wall,
+        leaked_free_cells=leaked,
     )

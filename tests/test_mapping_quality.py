@@ -89,3 +89,38 @@ def test_bad_arguments() -> None:
         score_cells(values, observed[:, :-1], ORIGIN, RES, ROOM)
     with pytest.raises(ValueError, match="tolerance"):
         score_cells(values, observed, ORIGIN, RES, ROOM, tolerance_cells=-1)
+
+
+def test_free_space_behind_a_wall_is_wrong_with_a_seed() -> None:
+    """Paper 000's horns: free space painted through the wall. Off the walls it used to count as right; with the
+    robot's start as the seed only the room's inside is truly free."""
+    from mapping import reachable_free_space
+
+    values, observed = perfect_map()
+    _, occ = rasterize_truth(SHAPE, ORIGIN, RES, ROOM, PILLAR)
+    inside = reachable_free_space(occ, ORIGIN, RES, (1.0, 1.0))
+    # the room's inside minus the pillar: about 3 m x 2 m of 5 cm cells, less the walls and the pillar
+    assert 2000 < np.count_nonzero(inside) < 2400 and not (inside & occ).any()
+    col, row = int((-0.3 - ORIGIN[0]) / RES), int((1.0 - ORIGIN[1]) / RES)
+    assert not inside[row, col]  # outside the left wall
+    assert score_cells(values, observed, ORIGIN, RES, ROOM, PILLAR, free_space_seed_m=(1.0, 1.0)).cell_accuracy == 1.0
+    # a horn: a strip of free cells through the left wall and 0.4 m beyond it
+    horn = values.copy()
+    obs = observed.copy()
+    r0, r1 = int((0.9 - ORIGIN[1]) / RES), int((1.1 - ORIGIN[1]) / RES)
+    c0, c1 = int((-0.4 - ORIGIN[0]) / RES), int((0.05 - ORIGIN[0]) / RES)
+    horn[r0:r1, c0:c1] = -1.0
+    obs[r0:r1, c0:c1] = True
+    open_world = score_cells(horn, obs, ORIGIN, RES, ROOM, PILLAR)
+    closed = score_cells(horn, obs, ORIGIN, RES, ROOM, PILLAR, free_space_seed_m=(1.0, 1.0))
+    strip = np.zeros(SHAPE, dtype=np.bool_)
+    strip[r0:r1, c0:c1] = True
+    xc = ORIGIN[0] + (np.arange(SHAPE[1]) + 0.5) * RES
+    behind = strip & (xc[None, :] < 0.0) & ~occ  # the strip's cells behind the wall (cell centres x < 0)
+    assert open_world.leaked_free_cells == 0 and closed.leaked_free_cells == np.count_nonzero(behind) >= 5 * 7
+    assert closed.free_accuracy < open_world.free_accuracy and closed.cell_accuracy < open_world.cell_accuracy
+    assert closed.wall_coverage == open_world.wall_coverage < 1.0  # the wall cells of the horn read free
+    with pytest.raises(ValueError, match="outside the grid"):
+        score_cells(values, observed, ORIGIN, RES, ROOM, PILLAR, free_space_seed_m=(9.0, 9.0))
+    with pytest.raises(ValueError, match="wall"):
+        score_cells(values, observed, ORIGIN, RES, ROOM, PILLAR, free_space_seed_m=(2.0, 1.0))  # in the pillar

@@ -456,18 +456,25 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
         out.lines.append("b14d demo: no scan was integrated (did the simulated base start?)")
         return out
     world_segs, world_circles = _world_truth(WORLD)
-    sets: list[tuple[str, str, list[Any], Any, npt.NDArray[np.float64], npt.NDArray[np.float64]]] = []
+    from drivers.sim.world import load_world
+
+    world_start = load_world(WORLD).start
+    # (file suffix, title, scans, grid parameters, walls, cylinders, a point of the room's free space)
+    sets: list[tuple[str, str, list[Any], Any, npt.NDArray[np.float64], npt.NDArray[np.float64],
+                     tuple[float, float]]] = []
     if vis is not None:
         vis_scans = vis.anchored([sc for sc in scans if vis.first_index <= sc.index <= vis.last_index])
         if vis_scans:
             vis_params = dataclasses.replace(params, drift_radpm=0.0, **grid_geometry(world_segs, params.resolution_m))
             sets.append(("", f"the paper's recording: {vis.travel_m:.2f} m straight across the room after training",
-                         vis_scans, vis_params, world_segs, world_circles))
-    sets.append(("_session", "the whole session (odometry frame, drift-corrected)", scans, params, segments, circles))
-    head = f"{'map':<14} {'cell accuracy':>14} {'wall coverage':>14} {'occ precision':>14} {'free accuracy':>14}"
+                         vis_scans, vis_params, world_segs, world_circles, (world_start[0], world_start[1])))
+    sets.append(("_session", "the whole session (odometry frame, drift-corrected)", scans, params, segments, circles,
+                 (0.0, 0.0)))  # the odometry frame's origin is the start pose
+    head = (f"{'map':<14} {'cell accuracy':>14} {'wall coverage':>14} {'occ precision':>14} {'free accuracy':>14} "
+            f"{'free behind walls':>18}")
     tables: list[str] = []
     written: list[str] = []
-    for suffix, title, set_scans, set_params, segs, circs in sets:
+    for suffix, title, set_scans, set_params, segs, circs, seed in sets:
         painter = paint_scans(set_scans, set_params, sensors=sensors)
         # The session's path: its last minute only (forty minutes of wander would scribble over the map).
         recent = [sc for sc in set_scans if sc.stamp_s >= set_scans[-1].stamp_s - PATH_SHOWN_S] if suffix else set_scans
@@ -481,9 +488,9 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
             save_map(grid, run_dir / name)
             write_png(run_dir / f"{name}.png", grid, path_xy=path_xy, robot_pose=set_scans[-1].pose,
                       truth_segments=segs, truth_circles=circs if len(circs) else None, scale=4)
-            q = map_quality(grid, segs, circs if len(circs) else None)
+            q = map_quality(grid, segs, circs if len(circs) else None, free_space_seed_m=seed)
             tables.append(f"{name:<14} {q.cell_accuracy:14.3f} {q.wall_coverage:14.3f} {q.occupied_precision:14.3f} "
-                          f"{q.free_accuracy:14.3f}")
+                          f"{q.free_accuracy:14.3f} {q.leaked_free_cells:18d}")
             written.append(f"  {run_dir / name}.png  ({what}; {title.split(':')[0]}; also .pgm + .yaml)")
     summary = [
         "b14d demo summary (paper 000 on the simulated bu-lab)",
@@ -492,7 +499,8 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
         f"collector discards: {dict(wander.discards)}   nudges out of a stuck loop: {nudges}",
         f"grid: {params.resolution_m} m cells, drift correction {params.drift_radpm} rad/m",
         "",
-        "map quality against the simulator's walls (occupied cells within 1 cell of a wall count as right):",
+        "map quality against the simulator's walls (occupied cells within 1 cell of a wall count as right, free",
+        "cells only inside the room: free space behind a wall is the raw sonar's 'horns', mapping.quality):",
         *tables,
     ]
     (run_dir / "summary.txt").write_text("\n".join(summary) + "\n", encoding="utf-8")

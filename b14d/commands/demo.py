@@ -468,8 +468,11 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
             vis_params = dataclasses.replace(params, drift_radpm=0.0, **grid_geometry(world_segs, params.resolution_m))
             sets.append(("", f"the paper's recording: {vis.travel_m:.2f} m straight across the room after training",
                          vis_scans, vis_params, world_segs, world_circles, (world_start[0], world_start[1])))
-    sets.append(("_session", "the whole session (odometry frame, drift-corrected)", scans, params, segments, circles,
-                 (0.0, 0.0)))  # the odometry frame's origin is the start pose
+    # The session map is the wander before the paper's recording: the simulator carried the robot to the start for
+    # that recording, a jump the odometry never saw.
+    wander_scans = [sc for sc in scans if vis is None or sc.index < vis.first_index] or scans
+    sets.append(("_session", "the whole wander before it (odometry frame, drift-corrected)", wander_scans, params,
+                 segments, circles, (0.0, 0.0)))  # the odometry frame's origin is the start pose
     head = (f"{'map':<14} {'cell accuracy':>14} {'wall coverage':>14} {'occ precision':>14} {'free accuracy':>14} "
             f"{'free behind walls':>18}")
     tables: list[str] = []

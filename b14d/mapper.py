@@ -31,7 +31,8 @@ same* code:
 Topics: ``grid`` (:func:`grid_payload`: ``resolution_m, origin_m [x, y, theta], width, height, encoding "int8",
 data`` = ``round(100 · value)`` row-major bytes, plus ``source`` and ``integrations``) at ``grid_hz``
 (latest wins; the first snapshot after a quiet spell goes out at once); ``range`` (``ranges_m`` 16 floats,
-``bearings_rad``, ``source`` "artmap", ``ring_radius_m``, ``pose``) for each virtual-sensor integration.
+``bearings_rad``, ``source`` "artmap", ``ring_radius_m``, ``pose``) for each virtual-sensor integration (the
+ranges the fused grid was painted from: sonar-validated with ``virtual_sonar_gate``).
 Commands: ``grid`` (the same map fields, for late joiners), ``save_map`` (``path``: PGM + YAML + PNG).
 
 Online learning: labelled runs (``RunCompleted`` events of ``behaviors.wander_collect``) are learnt by

@@ -23,7 +23,13 @@ from typing import overload
 import numpy as np
 import numpy.typing as npt
 
-from mapping.kernels import gaussian_tables, half_tanh_table, paint_gaussian_ring, paint_logodds_ring
+from mapping.kernels import (
+    GaussianCoefficients,
+    gaussian_coefficients,
+    half_tanh_coefficients,
+    paint_gaussian_ring,
+    paint_logodds_ring,
+)
 from mapping.sensor_models import GaussianSensorModel, LogOddsSensorModel, SensorModel
 
 log = logging.getLogger(__name__)
@@ -78,21 +84,18 @@ class OccupancyGrid:
         shape = (self._rows, self._cols)
         self._values = np.zeros(shape, dtype=np.float32)
         self._observed = np.zeros(shape, dtype=np.bool_)
-        # Log-odds state and the kernel's scratch, only for the log-odds model.
+        # Log-odds state, only for the log-odds model; the kernels' polynomial coefficients.
         self._logodds: npt.NDArray[np.float32] | None = None
-        self._marks: npt.NDArray[np.int8] | None = None
-        self._tanh_tab: npt.NDArray[np.float64] | None = None
-        self._tables: tuple[npt.NDArray[np.float32], npt.NDArray[np.float32], npt.NDArray[np.float32], float] | None
-        self._tables = None
+        self._tanh_coef: npt.NDArray[np.float64] | None = None
+        self._gauss: GaussianCoefficients | None = None
         if isinstance(model, GaussianSensorModel):
-            self._tables = gaussian_tables(
+            self._gauss = gaussian_coefficients(
                 model.beam_half_width_rad, model.free_radial_sigma_frac, model.free_angular_sigma_rad,
                 model.occupied_angular_sigma_rad,
             )
         else:
             self._logodds = np.zeros(shape, dtype=np.float32)
-            self._marks = np.zeros(shape, dtype=np.int8)
-            self._tanh_tab = half_tanh_table(model.l_min, model.l_max)
+            self._tanh_coef = half_tanh_coefficients()
 
     # --- geometry -------------------------------------------------------------------------------------------
 
@@ -240,9 +243,7 @@ class OccupancyGrid:
         other._values = self._values.copy()
         other._observed = self._observed.copy()
         if self._logodds is not None:
-            assert self._marks is not None
             other._logodds = self._logodds.copy()
-            other._marks = np.zeros_like(self._marks)
         return other
 
     # --- painting -------------------------------------------------------------------------------------------
@@ -282,21 +283,21 @@ class OccupancyGrid:
         ox, oy = self._origin
         model = self._model
         if isinstance(model, GaussianSensorModel):
-            assert self._tables is not None
-            tab_r, tab_fa, tab_oa, s2_scale = self._tables
+            g = self._gauss
+            assert g is not None
             paint_gaussian_ring(
                 self._values, self._observed, ox, oy, self._res, p[0], p[1], p[2], ranges, bearings,
                 float(ring_radius_m), self._max_range, model.beam_half_width_rad, model.free_amplitude,
                 model.occupied_amplitude, model.radial_sigma_m(self._res), model.half_thickness_m(self._res),
-                tab_r, tab_fa, tab_oa, s2_scale,
+                g.a_frac, g.b_free, g.b_occ, g.coef, g.fast,
             )
         else:
-            assert self._logodds is not None and self._marks is not None and self._tanh_tab is not None
+            assert self._logodds is not None and self._tanh_coef is not None
             paint_logodds_ring(
-                self._values, self._observed, self._logodds, self._marks, ox, oy, self._res,
+                self._values, self._observed, self._logodds, ox, oy, self._res,
                 p[0], p[1], p[2], ranges, bearings, float(ring_radius_m), self._max_range,
                 model.beam_half_width_rad, model.half_thickness_m(self._res),
-                model.l_hit, model.l_miss, model.l_min, model.l_max, self._tanh_tab,
+                model.l_hit, model.l_miss, model.l_min, model.l_max, self._tanh_coef,
             )
 
     def __repr__(self) -> str:

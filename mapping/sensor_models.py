@@ -166,7 +166,7 @@ def paint_gaussian_numpy(
     """Reference: the Gaussian model in plain numpy, one reading at a time, each on its beam's bounding square.
 
     Same contract as the numba kernel behind :meth:`mapping.OccupancyGrid.integrate` (exact ``exp``/``atan2``
-    where the kernel reads tables), in place; the benchmark's "before" figure.
+    where the kernel evaluates fitted polynomials), in place; the benchmark's "before" figure.
     """
     rows, cols = values.shape
     ox, oy = origin_m

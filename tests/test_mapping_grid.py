@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from mapping import GaussianSensorModel, LogOddsSensorModel, OccupancyGrid
+from mapping.kernels import FAST_ANGULAR_TOL, gaussian_coefficients, half_tanh_coefficients, paint_logodds_ring
 from mapping.sensor_models import paint_gaussian_numpy
 
 RING = np.deg2rad(11.25 + 22.5 * np.arange(16))
@@ -247,11 +248,66 @@ def test_kernel_matches_numpy_reference() -> None:
         g.integrate(pose, ranges, RING, ring_radius_m=0.18)
         paint_gaussian_numpy(ref_v, ref_o, g.origin_m, g.resolution_m, pose=pose, ranges_m=ranges,
                              bearings_rad=RING, ring_radius_m=0.18, max_range_m=3.0, model=model)
-    # Cells on a beam's edge may fall either way by rounding; tables differ from exp by < 2e-4 per ring.
+    # Cells on a beam's edge may fall either way by rounding; the kernel's polynomials differ from exact
+    # exp/atan2 by ~1e-7 per cell (test_kernel_per_cell_error_against_exact_functions).
     assert np.count_nonzero(g.observed != ref_o) <= 3
     same = g.observed & ref_o
     assert np.abs(g.values[same] - ref_v[same]).max() < 2e-3
     assert np.abs(g.values[same] - ref_v[same]).mean() < 2e-4
+
+
+@pytest.mark.parametrize(
+    ("half_width", "free_sigma", "occ_sigma", "fast", "tol"),
+    [
+        (0.2618, 0.2, 0.12, True, 5e-7),  # the defaults: the fast path (one polynomial in sin^2 phi)
+        (1.2, 0.2, 0.12, False, 5e-6),  # wide beam, narrow Gaussian: the general path (phi^2 polynomial + exp)
+        (1.2, 0.6, 0.3, False, 5e-6),
+        (1.55, 0.2, 0.12, False, 5e-6),  # almost a half-plane
+        (0.05, 0.2, 0.12, True, 5e-7),
+    ],
+)
+def test_kernel_per_cell_error_against_exact_functions(
+    half_width: float, free_sigma: float, occ_sigma: float, fast: bool, tol: float
+) -> None:
+    # One reading at a time on a fresh grid (no saturation): every painted cell against exact exp/atan2.
+    model = GaussianSensorModel(beam_half_width_rad=half_width, free_angular_sigma_rad=free_sigma,
+                                occupied_angular_sigma_rad=occ_sigma)
+    rng = np.random.default_rng(5)
+    worst = 0.0
+    n_cells = 0
+    for k in range(16):
+        g = OccupancyGrid(4.0, 4.0, 0.05, origin_m=(-2.0, -2.0), max_range_m=1.5, model=model)
+        assert g._gauss is not None and g._gauss.fast is fast
+        pose = (rng.uniform(-0.3, 0.3), rng.uniform(-0.3, 0.3), rng.uniform(-4.0, 4.0))
+        reading = (0.3, 1.0, 1.5, math.inf)[k % 4] if k < 8 else rng.uniform(0.05, 1.6)
+        bearing = float(RING[k])
+        g.integrate(pose, [reading], [bearing], ring_radius_m=0.18)
+        ref_v = np.zeros(g.shape, np.float32)
+        ref_o = np.zeros(g.shape, np.bool_)
+        paint_gaussian_numpy(ref_v, ref_o, g.origin_m, g.resolution_m, pose=pose, ranges_m=np.array([reading]),
+                             bearings_rad=np.array([bearing]), ring_radius_m=0.18, max_range_m=1.5, model=model)
+        assert np.count_nonzero(g.observed != ref_o) <= 1  # a cell exactly on an edge may go either way
+        assert not g.values[~g.observed].any()  # nothing outside the beam moved
+        same = g.observed & ref_o
+        n_cells += int(same.sum())
+        worst = max(worst, float(np.abs(g.values[same].astype(np.float64) - ref_v[same]).max(initial=0.0)))
+    assert n_cells > 300
+    assert worst < tol, worst
+
+
+def test_gaussian_coefficients_for_any_half_width() -> None:
+    for half_width in np.linspace(0.01, math.pi / 2 - 1e-3, 23):
+        for sigma in (0.03, 0.2, 1.0):
+            gc = gaussian_coefficients(float(half_width), 0.75, sigma, sigma)
+            assert gc.angular_error < (FAST_ANGULAR_TOL if gc.fast else 3e-6), (half_width, sigma, gc)
+            assert np.all(np.isfinite(gc.coef))
+    default = GaussianSensorModel()
+    gc = gaussian_coefficients(default.beam_half_width_rad, default.free_radial_sigma_frac,
+                               default.free_angular_sigma_rad, default.occupied_angular_sigma_rad)
+    assert gc.fast and gc.angular_error < 2e-7
+    for bad in (0.0, math.pi / 2, 2.0):
+        with pytest.raises(ValueError, match="half_width_rad"):
+            gaussian_coefficients(bad, 0.75, 0.2, 0.12)
 
 
 def test_robot_off_grid_and_beams_leaving_it() -> None:
@@ -289,6 +345,94 @@ def test_logodds_once_per_ring_occupied_wins_and_clamps() -> None:
     assert lo.min() == pytest.approx(m.l_min, abs=1e-5) and lo.max() == pytest.approx(m.l_max, abs=1e-5)
     assert np.allclose(g.values, np.tanh(lo / 2), atol=1e-6)
     assert not g.observed[:, g.world_to_cell(2.75, 0.0)[0] :].any()
+
+
+def test_logodds_ring_matches_per_beam_reference() -> None:
+    # Reference: each beam's free cells and obstacle arc from the numpy painter (a Gaussian model with the
+    # same obstacle thickness; its sign tells free from obstacle), then OctoMap's rule per ring: a cell is
+    # updated once, by l_hit if any beam's arc covers it, else by l_miss.
+    lm = LogOddsSensorModel()
+    res = 0.05
+    thick = lm.half_thickness_m(res)
+    geo = GaussianSensorModel(beam_half_width_rad=lm.beam_half_width_rad, occupied_radial_sigma_m=thick / 2,
+                              cutoff_sigmas=2.0)
+    assert geo.half_thickness_m(res) == pytest.approx(thick)
+    g = OccupancyGrid(5.0, 4.0, res, origin_m=(-2.5, -2.0), max_range_m=2.0, model=lm)
+    ref_l = np.zeros(g.shape, np.float64)
+    rng = np.random.default_rng(17)
+    for _ in range(12):
+        pose = (rng.uniform(-0.8, 0.8), rng.uniform(-0.6, 0.6), rng.uniform(-4, 4))
+        ranges = rng.uniform(0.05, 2.3, 16)
+        ranges[rng.random(16) < 0.15] = math.nan
+        g.integrate(pose, ranges, RING, ring_radius_m=0.18)
+        occ = np.zeros(g.shape, np.bool_)
+        free = np.zeros(g.shape, np.bool_)
+        for r, b in zip(ranges, RING, strict=True):
+            v = np.zeros(g.shape, np.float32)
+            o = np.zeros(g.shape, np.bool_)
+            paint_gaussian_numpy(v, o, g.origin_m, res, pose=pose, ranges_m=np.array([r]), bearings_rad=np.array([b]),
+                                 ring_radius_m=0.18, max_range_m=2.0, model=geo)
+            occ |= o & (v > 0)
+            free |= o & (v < 0)
+        step = np.where(occ, lm.l_hit, np.where(free, lm.l_miss, 0.0))
+        ref_l = np.clip(ref_l + step, lm.l_min, lm.l_max)
+    lo = g.logodds
+    assert lo is not None
+    differ = np.abs(lo - ref_l) > 1e-5
+    assert np.count_nonzero(differ) <= 8, np.count_nonzero(differ)  # beam-edge cells decided by rounding
+    assert np.count_nonzero(ref_l) > 2000
+    assert np.abs(g.values - np.tanh(lo / 2)).max() < 3e-7
+
+
+def test_logodds_kernel_counts_each_cell_once_per_ring() -> None:
+    lm = LogOddsSensorModel()
+    res = 0.05
+    values = np.zeros((60, 80), np.float32)
+    observed = np.zeros_like(values, dtype=np.bool_)
+    logodds = np.zeros_like(values)
+    ranges = np.array([1.0, 2.5, 6.0, math.nan, 0.7])  # overlapping beams, a miss and a non-reading
+    bearings = np.array([0.0, 0.1, -0.2, 1.0, 0.15])
+    n = paint_logodds_ring(values, observed, logodds, -1.0, -1.5, res, 0.0, 0.0, 0.0, ranges, bearings, 0.0, 6.0,
+                           lm.beam_half_width_rad, lm.half_thickness_m(res), lm.l_hit, lm.l_miss, lm.l_min,
+                           lm.l_max, half_tanh_coefficients())
+    assert n == np.count_nonzero(observed) > 0
+    seen = np.unique(logodds[observed])
+    assert seen.shape == (2,) and seen == pytest.approx([lm.l_miss, lm.l_hit], abs=1e-6)  # once each
+    assert not logodds[~observed].any() and not values[~observed].any()
+    # No readings at all.
+    assert paint_logodds_ring(values, observed, logodds, -1.0, -1.5, res, 0.0, 0.0, 0.0, np.zeros(0), np.zeros(0),
+                              0.0, 6.0, lm.beam_half_width_rad, 0.05, lm.l_hit, lm.l_miss, lm.l_min, lm.l_max,
+                              half_tanh_coefficients()) == 0
+
+
+@pytest.mark.parametrize(
+    "model",
+    [
+        LogOddsSensorModel(),
+        LogOddsSensorModel(p_min=0.0067, p_max=0.9933),
+        LogOddsSensorModel(p_min=1e-6, p_max=1 - 1e-6),
+    ],
+    ids=["default-clamp", "l-up-to-5", "l-up-to-13.8"],  # the Padé approximant, at its limit, and exp
+)
+def test_half_tanh_accuracy(model: LogOddsSensorModel) -> None:
+    m = model
+    g = OccupancyGrid(3.0, 1.0, 0.05, origin_m=(-0.5, -0.5), model=m)
+    for k in range(40):
+        g.integrate((0.0, 0.0, 0.0), [1.5 if k % 3 else 6.0], [0.0])
+        lo = g.logodds
+        assert lo is not None
+        assert np.abs(g.values.astype(np.float64) - np.tanh(lo.astype(np.float64) / 2)).max() < 2e-7
+
+
+def test_logodds_copy_is_independent() -> None:
+    g = OccupancyGrid(3.0, 2.0, 0.05, origin_m=(-0.5, -1.0), model=LogOddsSensorModel())
+    g.integrate((0.0, 0.0, 0.0), [1.5], [0.0])
+    c = g.copy()
+    c.integrate((0.0, 0.0, 0.0), [1.5], [0.0])
+    assert c.logodds is not None and g.logodds is not None
+    assert not np.array_equal(c.logodds, g.logodds)
+    g.integrate((0.0, 0.0, 0.0), [1.5], [0.0])
+    assert np.array_equal(c.logodds, g.logodds) and np.array_equal(c.values, g.values)
 
 
 def test_int8_trinary_reset_copy() -> None:

@@ -73,9 +73,15 @@ def test_dataset_through_a_trained_model(tmp_path: Path) -> None:
     assert cli_main(["map", str(ds), "--out", str(out), "--model", str(model_path), "--combine", "median"]) == 0
     m = read_map_yaml(out / "map.yaml")
     assert (m.trinary != 0).any() and (out / "map.png").is_file()
+    # the demo's gates: the side sensors' centre sonars read the walls exactly and refine the virtual readings
+    gated = tmp_path / "gated"
+    assert cli_main(["map", str(ds), "--out", str(gated), "--model", str(model_path), "--sonar-gate", "1",
+                     "--max-sigma-m", "0.2"]) == 0
+    assert (gated / "map.pgm").read_bytes() != (out / "map.pgm").read_bytes()
 
 
-@pytest.mark.parametrize("kind", ["missing", "garbage_csv", "garbage_mcap", "bad_model", "bad_resolution"])
+@pytest.mark.parametrize("kind", ["missing", "garbage_csv", "garbage_mcap", "bad_model", "bad_resolution",
+                                  "bad_gate"])
 def test_bad_inputs_exit_2_naming_the_problem(tmp_path: Path, kind: str, capsys: pytest.CaptureFixture[str]) -> None:
     ds = _dataset(tmp_path / "dataset.csv", n=5)
     args = ["map", str(ds), "--out", str(tmp_path / "out")]
@@ -95,6 +101,9 @@ def test_bad_inputs_exit_2_naming_the_problem(tmp_path: Path, kind: str, capsys:
         (tmp_path / "model.npz").write_bytes(b"not a model")
         args += ["--model", str(tmp_path / "model.npz")]
         expect = "model.npz"
+    elif kind == "bad_gate":
+        args += ["--sonar-gate", "-1"]
+        expect = "--sonar-gate"
     else:
         args += ["--resolution-m", "-1"]
         expect = "resolution_m"

@@ -7,7 +7,9 @@ Replays recorded scans through the live mapper's integration rule (``b14d.mapper
   them; the live grid geometry and rule (recorded once as ``map_params``) are used unless overridden here, so
   the rebuilt raw grid is the live one, cell for cell.
 
-From raw sonar, or with ``--model`` through the 16 ARTMAP virtual sensors of a trained ``.npz`` ensemble.
+From raw sonar, or with ``--model`` through the 16 ARTMAP virtual sensors of a trained ``.npz`` ensemble
+(``--max-sigma-m`` and ``--sonar-gate``: the confidence and sonar validation gates of ``b14d.mapper``, as
+recorded by default; ``b14d demo`` paints with 0.2 and 1).
 Writes ``DIR/map.pgm`` + ``DIR/map.yaml`` (ROS map_server, trinary) and ``DIR/map.png`` (the paper's gray
 scale: mid-gray unknown, black occupied, white free; the robot's path in colour) and prints where.
 Exit status 0, or 2 for a bad input file, model or option (the message names it).
@@ -17,6 +19,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -47,6 +50,12 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                    help="lower-left corner of the grid in the odometry frame (default: centred on the first pose)")
     p.add_argument("--drift", type=float, default=None, metavar="RADPM",
                    help="constant-curvature drift correction, rad per metre travelled (paper section 4.2)")
+    p.add_argument("--max-sigma-m", type=float, default=None, metavar="M",
+                   help="with --model: paint only virtual readings whose voters spread at most M (default: as "
+                        "recorded, else all; b14d demo: 0.2)")
+    p.add_argument("--sonar-gate", type=float, default=None, metavar="K",
+                   help="with --model: validate virtual readings against their centre sonars within K spreads "
+                        "(default: as recorded, else 0 = off; b14d demo: 1)")
     p.add_argument("--scale", type=int, default=4, help="PNG pixels per cell (default 4)")
     p.set_defaults(func=run)
 
@@ -67,6 +76,14 @@ def _params(args: argparse.Namespace, source: Path) -> MapperParams:
         changes["origin_m"] = (args.origin_m[0], args.origin_m[1])
     if args.drift is not None:
         changes["drift_radpm"] = args.drift
+    if args.max_sigma_m is not None:
+        if not (math.isfinite(args.max_sigma_m) and args.max_sigma_m > 0):
+            raise ReplayError(f"--max-sigma-m must be a number > 0, got {args.max_sigma_m!r}")
+        changes["virtual_max_sigma_m"] = args.max_sigma_m
+    if args.sonar_gate is not None:
+        if not (math.isfinite(args.sonar_gate) and args.sonar_gate >= 0):
+            raise ReplayError(f"--sonar-gate must be a number >= 0, got {args.sonar_gate!r}")
+        changes["virtual_sonar_gate"] = args.sonar_gate
     try:
         return dataclasses.replace(params, **changes)
     except ValueError as exc:

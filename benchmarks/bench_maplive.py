@@ -1,6 +1,6 @@
 """Live mapping benchmarks: sonar-frame-to-grid latency, and raw-vs-fused map quality on the simulator.
 
-Run: ``.venv/bin/python -m benchmarks maplive`` (about 3 minutes on two cores).
+Run: ``.venv/bin/python -m benchmarks maplive`` (about 10 minutes on two cores, 5 of them the warm-up dataset).
 
 * **latency** (target p99 <= 20 ms at speed 1): the daemon on ``sim://bu-lab?speed=1`` with the live
   :class:`b14d.mapper.Mapper`, the robot turning on the spot. t0 = when the transport's ``read()`` returned the
@@ -8,17 +8,22 @@ Run: ``.venv/bin/python -m benchmarks maplive`` (about 3 minutes on two cores).
   message built from that scan was handed to the PUB socket. Measured with the grid published after every
   integration (``grid_hz`` 0), from raw sonar and through a trained model's virtual sensors; and the same
   with the default 2 Hz rate limit (there the wait for the rate's next slot dominates, by design).
-* **quality**: a collection run at 20x in ``bu-lab`` (random wander, online learning of the five voters),
-  then raw and fused grids painted from the *same* scans (the fused one through the final model), each
-  scored with :func:`mapping.map_quality` against the world's walls: once with the drift-corrected odometry
-  the daemon had, and once with the simulator's true poses (which isolates the sensors from odometry error).
-  Also each sensor's range error against the true distance along its axis, overall and by true-range band.
-  The fused grid is painted twice: with the virtual-sensor model and confidence gate of :mod:`b14d.mapper`
-  (``virtual``) and, for comparison, with the raw sonar's Gaussian model and every reading (``paper``).
-  The fused maps are also painted through five voters trained on a collected dataset — by default 5,000
-  samples collected lock-step first (as ``b14d demo`` does), or ``B14D_MAPLIVE_DATASET=FILE.csv`` (e.g. from
-  ``b14d collect --samples 10000``) — as the paper's maps were (figures 10-11: the network
-  trained on the whole 10,167-sample data set); the online model learns only the ~700 samples of the run.
+* **quality over the paper's run** (the table that decides "fused better on both"): 20 lock-step recordings of
+  the demo's 2.25 m straight run (one per simulator seed), each painted raw and fused with the demo's grid,
+  confidence gate and sonar validation gate (and without the sonar gate, the paper's virtual sensors), scored
+  with :func:`mapping.map_quality` against the world's walls, free cells right only inside the room; printed as
+  means and as the number of runs where the fused map is better on both cell accuracy and wall coverage. The
+  models: the one learnt online during the collection run (~1,000 samples), and five voters trained on a
+  collected dataset — by default 10,000 samples collected lock-step first (as ``b14d demo`` does), or
+  ``B14D_MAPLIVE_DATASET=FILE.csv`` (e.g. from ``b14d collect --samples 10000``) — as the paper's maps were
+  (figures 10-11: the network trained on its whole 10,167-sample data set).
+* **quality over the wander**: a collection run at 20x in ``bu-lab`` (random wander, online learning of the
+  five voters), then raw and fused grids painted from the *same* scans, scored once with the drift-corrected
+  odometry the daemon had and once with the simulator's true poses (which isolates the sensors from odometry
+  error), plus the paper's run recorded at its end. Also each sensor's range error against the true distance
+  along its axis, overall and by true-range band. The fused grid is painted with the virtual-sensor model and
+  gates of :mod:`b14d.mapper` (``virtual``) and, for comparison, with the raw sonar's Gaussian model and every
+  reading (``paper``).
 """
 
 from __future__ import annotations

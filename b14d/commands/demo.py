@@ -431,6 +431,15 @@ class _Unstick:
         self._since_s = d.clock.now_s()
 
 
+def _dataset_rows(path: Path) -> int:
+    """Data rows of a dataset CSV (0 when it is missing or unreadable: the summary must still be written)."""
+    try:
+        with path.open("rb") as f:
+            return max(0, sum(1 for _ in f) - 1)
+    except OSError:
+        return 0
+
+
 def _categories(fusion: Any) -> int:
     try:
         return int(fusion.model.n_categories_)
@@ -511,7 +520,8 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
     out.lines += [
         "", *summary, "",
         f"results in {d}/:",
-        f"  {d / 'dataset.csv'}  ({rows} labelled samples)",
+        f"  {d / 'dataset.csv'}  ({_dataset_rows(d / 'dataset.csv')} labelled samples: the warm-up's and the live "
+        f"run's {rows})",
         f"  {model_path}" if model_path.exists() else "  (no model: nothing was learnt)",
         f"  {d / 'session.mcap'}",
         *written,

@@ -24,12 +24,13 @@ wall itself, measure it to a few centimetres. So each virtual reading is checked
 two sonars, as a Kalman filter validates a measurement by its innovation: when ``|c - r| <= k · max(sigma,
 5 cm)``, the sonar is taken as a measurement of the same wall and the two are combined by inverse variance
 (sonar spread ``SONAR_SIGMA_M``), which mostly keeps the sonar's value and shrinks ``sigma``; otherwise (the
-sonar missed the wall, heard a second bounce or another robot's ping) the network's answer stands. Measured
-(40 recordings of the paper's 2.25 m run, voters trained on three independently collected 10,000-sample sets,
-``k = 1``, confidence gate 0.2 m): the fused map beat raw sonar on both cell accuracy and wall coverage in 29, 38
-and 40 of the 40 runs, against 9, 15 and 28 without it; the median error along the axis hardly changes (5.6-6.3
-cm either way): what changes is that walls the centre sonars heard are painted sharp and confident, so the
-confidence gate lets them through.
+sonar missed the wall, heard a second bounce or another transducer's ping) the network's answer stands.
+Measured (40 recordings of the paper's 2.25 m run, voters trained on three independently collected 10,000-sample
+sets, ``k = 1``, confidence gate 0.2 m): the fused map beat raw sonar on both cell accuracy and wall coverage
+(:func:`mapping.map_quality` with the start as free-space seed) in 40, 29 and 39 of the 40 runs, against 28, 15
+and 9 without it (coverage decides: the fused map's accuracy is the higher either way). The median error along
+the axis hardly changes (5.6-6.3 cm either way): what changes is that walls the centre sonars heard are painted
+sharp and confident, so the confidence gate lets them through.
 """
 
 from __future__ import annotations

@@ -17,7 +17,8 @@ it leaves under ``runs/<timestamp>/``:
 Before the live run the demo collects ``--warmup-samples`` (default 10,000) lock-step into ``dataset.csv`` and
 teaches them to the voters: the paper's maps (figures 10-11) came from the network trained on its whole
 10,167-sample data set, while the live run of the default length adds only ~1,000 samples of its own; with
-5,000 the fused map beat raw sonar on both measures in only 35-50 % of the recordings (README).
+5,000 the fused map beat raw sonar on both measures in all 40 recordings for two collections, in 15 for a
+third (README).
 ``--pretrain DATASET.csv`` teaches a dataset collected beforehand (``b14d collect --samples 10000``) instead.
 
 If the default telemetry/command ports are taken, the demo says so and uses ``ipc://`` endpoints in the run
@@ -48,7 +49,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SPEED = 20.0
 DEFAULT_SIM_SECONDS = 2400.0
 DEFAULT_MIN_SAMPLES = 300
-DEFAULT_WARMUP_SAMPLES = 10_000  # the paper trained its maps on 10,167 samples; 5,000 were not enough (README)
+DEFAULT_WARMUP_SAMPLES = 10_000  # the paper trained its maps on 10,167 samples; 5,000 are not always enough
 DEFAULT_DRIFT_RADPM = -0.03  # the simulated floor veers right 0.03 rad/m (paper section 4.2's correction)
 WORLD = "bu-lab"
 PATH_SHOWN_S = 60.0

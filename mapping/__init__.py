@@ -3,7 +3,8 @@
 * :class:`OccupancyGrid` — the grid and its ``integrate(pose, ranges_m, bearings_rad, ring_radius_m)``
   (:mod:`mapping.grid`);
 * :class:`GaussianSensorModel` (paper 000 section 4.1, the default) and :class:`LogOddsSensorModel`
-  (OctoMap-style) (:mod:`mapping.sensor_models`; the numba kernels are in :mod:`mapping.kernels`);
+  (OctoMap-style) (:mod:`mapping.sensor_models`; the numba kernels are in :mod:`mapping.kernels`, the
+  approximations they evaluate in :mod:`mapping.approx`);
 * map files: :func:`save_map` / :func:`read_map_yaml` (ROS map_server PGM + YAML) and :func:`write_png`
   (the paper's gray scale) (:mod:`mapping.export`);
 * :func:`correct_drift` / :class:`DriftCorrector` — the paper's constant-curvature odometry correction

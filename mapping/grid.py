@@ -23,13 +23,8 @@ from typing import overload
 import numpy as np
 import numpy.typing as npt
 
-from mapping.kernels import (
-    GaussianCoefficients,
-    gaussian_coefficients,
-    half_tanh_coefficients,
-    paint_gaussian_ring,
-    paint_logodds_ring,
-)
+from mapping.approx import GaussianCoefficients, gaussian_coefficients, half_tanh_coefficients
+from mapping.kernels import paint_gaussian_ring, paint_logodds_ring
 from mapping.sensor_models import GaussianSensorModel, LogOddsSensorModel, SensorModel
 
 log = logging.getLogger(__name__)

@@ -1,5 +1,7 @@
 """Numba kernels that paint a whole ring of range readings into a grid in one call.
 
+The polynomial approximations they evaluate are fitted in :mod:`mapping.approx`.
+
 Each reading's work is bounded to its beam: for every grid row crossed by the beam's sector, the span of
 columns whose centres lie inside the sector is computed in closed form (the sector is the intersection of a
 disc and two half-planes, all convex, so each row meets it in one interval), and only those cells are
@@ -14,15 +16,16 @@ beam at ±15° is about 3,800 cells at 5 cm), so its inner loop is gather-free a
 arithmetic that LLVM vectorises (8 lanes on AVX2):
 
 * the radial Gaussian is separable, ``exp(−a d²) = exp(−a dx²) · exp(−a dy²)``: per reading one table of the
-  column factors and one of the row factors (computed with :func:`_expneg64`), so it costs one contiguous load
-  and a multiplication per cell;
+  column factors and one of the row factors (computed with
+  :func:`mapping.approx.expneg64`), so it costs one contiguous load and a multiplication per cell;
 * the angular Gaussian ``exp(−b φ²)`` is a function of ``z = sin²φ = (across / d)²`` alone. Where a degree-6
-  polynomial in ``z`` reproduces it to :data:`FAST_ANGULAR_TOL` over the beam (``z ≤ sin² half_width``;
-  checked when the coefficients are made, :func:`gaussian_coefficients` — the defaults pass with an error of
-  about 1e-7), a cell costs one division and the polynomial: the *fast path*. Otherwise (wide beams with a
-  narrow angular sigma) the *general path* takes ``φ² = q·R(q)`` with ``q = tan²(φ/2) = (across / (d + along))²``
-  (a degree-9 polynomial, accurate to < 4e-8 rad² for any half-width below π/2, because ``q < 1``) and a
-  vectorisable ``exp(−x)``: a polynomial for ``exp(−x/32)`` squared five times, ``x`` clamped to [0, 20]
+  polynomial in ``z`` reproduces it to :data:`mapping.approx.FAST_ANGULAR_TOL` over the beam
+  (``z ≤ sin² half_width``; checked when the coefficients are made,
+  :func:`mapping.approx.gaussian_coefficients` — the defaults pass with an error of about 1e-7), a cell costs
+  one division and the polynomial: the *fast path*. Otherwise (wide beams with a narrow angular sigma) the
+  *general path* takes ``φ² = q·R(q)`` with ``q = tan²(φ/2) = (across / (d + along))²`` (a degree-9
+  polynomial, accurate to < 4e-8 rad² for any half-width below π/2, because ``q < 1``) and a vectorisable
+  ``exp(−x)``: a polynomial for ``exp(−x/32)`` squared five times, ``x`` clamped to [0, 20]
   (``exp(−20) ≈ 2e-9``).
 
 Each row's free span is computed into a small buffer and then applied, both loops run to a multiple of 8
@@ -42,9 +45,9 @@ The log-odds model (:func:`paint_logodds_ring`) updates each cell at most once p
 pass 1 stores every beam row's spans; pass 2 walks each grid row once, builds that row's marks (free /
 occupied) in a small buffer from the spans of the beams that cross it, and updates the row's cells in
 branch-free vector loops padded to a multiple of 32 cells, with ``tanh(l / 2)`` computed in float32 (error
-< 2e-7): a Padé approximant for the usual clamps (:func:`_half_tanh_pade`, ``|l| <= 5``), else ``exp`` by a
-polynomial (:func:`_half_tanh`). The same 6 m ring takes about 0.16 ms (the two-pass int8-mark version,
-which visited every beam's cells twice with a data-dependent branch per cell, about 0.8 ms).
+< 2e-7): a Padé approximant for the usual clamps (:func:`mapping.approx.half_tanh_pade`, ``|l| <= 5``), else
+``exp`` by a polynomial (:func:`mapping.approx.half_tanh`). The same 6 m ring takes about 0.16 ms (the two-pass
+int8-mark version, which visited every beam's cells twice with a data-dependent branch per cell, about 0.8 ms).
 
 Arguments are plain scalars and arrays (numba cannot take the dataclasses): ``values`` float32 (rows, cols),
 ``observed`` bool, same shape; ``ox, oy`` the world position of the lower-left corner of cell (0, 0),
@@ -56,162 +59,31 @@ division has a non-zero divisor by construction) and fast-math without ``nnan``/
 
 from __future__ import annotations
 
-import functools
 import math
-from collections.abc import Callable
-from typing import NamedTuple
 
 import numba
 import numpy as np
 import numpy.typing as npt
-from numpy.polynomial import Chebyshev, Polynomial
+
+from mapping.approx import (
+    FASTMATH,
+    OFF_EXP32,
+    OFF_EXP64,
+    OFF_PHI,
+    PADE_MAX_L,
+    expneg32,
+    expneg64,
+    half_tanh,
+    half_tanh_pade,
+    poly6,
+    poly9,
+)
 
 # Cell centres this close (in cells) outside a beam's edge still count as inside: the boundary is inclusive,
 # and this keeps e.g. the sensor's own cell in its beam whatever the rounding of the span arithmetic.
 _EDGE = 1e-6
-# Fast-math without "nnan"/"ninf": the NaN test on each reading must survive.
-_FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
 
-FAST_ANGULAR_DEGREE = 6
-"""Degree of the fast path's polynomial for the angular Gaussian in ``z = sin²φ``."""
-FAST_ANGULAR_TOL = 5e-7
-"""Largest error (absolute, the factor is in [0, 1]) of the fast path's polynomial, evaluated in float32,
-for it to be used; above it the general path is taken."""
-GENERAL_ANGULAR_TOL = 1e-5
-"""Largest error of the general path's angular factor (float32 emulation) accepted; above it (never seen:
-< 3e-6 over all half-widths and sigmas tried) :func:`gaussian_coefficients` raises."""
-PHI2_DEGREE = 9
-"""Degree of ``R`` in ``φ² = q·R(q)``, ``q = tan²(φ/2)``."""
-PHI2_TOL = 1e-7
-"""Largest error of ``φ²`` (rad², float64 fit) accepted; :func:`gaussian_coefficients` raises above it."""
-EXP_CLAMP = 20.0
-"""``exp(−x)`` approximations clamp ``x`` to ``[0, EXP_CLAMP]``."""
-
-_N_FAST = FAST_ANGULAR_DEGREE + 1
-_N_PHI = PHI2_DEGREE + 1
-_N_EXP64 = 10
-_N_EXP32 = 7
-# Layout of the coefficient array handed to paint_gaussian_ring (lowest degree first in each block).
-_OFF_PHI = _N_FAST
-_OFF_EXP64 = _OFF_PHI + _N_PHI
-_OFF_EXP32 = _OFF_EXP64 + _N_EXP64
-N_COEFFICIENTS = _OFF_EXP32 + _N_EXP32
-
-
-def chebyshev_fit(
-    f: Callable[[npt.NDArray[np.float64]], npt.NDArray[np.float64]], lo: float, hi: float, degree: int
-) -> npt.NDArray[np.float64]:
-    """Power-series coefficients (lowest first) of ``f``'s Chebyshev interpolant of this degree on ``[lo, hi]``.
-
-    Interpolation at the Chebyshev points (near-minimax, no least squares, hence no BLAS call).
-    """
-    n = degree + 1
-    theta = np.pi * (np.arange(n) + 0.5) / n
-    x = lo + (hi - lo) * (np.cos(theta) + 1.0) / 2.0
-    y = f(x)
-    c = (2.0 / n) * (y[None, :] * np.cos(np.arange(n)[:, None] * theta[None, :])).sum(axis=1)
-    c[0] *= 0.5
-    power = Chebyshev(c, domain=[lo, hi]).convert(kind=Polynomial).coef
-    out = np.zeros(n)
-    out[: power.shape[0]] = power
-    return out
-
-
-def horner32(coef: npt.NDArray[np.float64], x: npt.NDArray[np.float64]) -> npt.NDArray[np.float32]:
-    """Evaluate a power series (lowest first) by Horner's rule in float32, as the kernels do."""
-    c = coef.astype(np.float32)
-    xs = x.astype(np.float32)
-    acc = np.full_like(xs, c[-1])
-    for k in range(c.shape[0] - 2, -1, -1):
-        acc = acc * xs + c[k]
-    return acc
-
-
-@functools.lru_cache(maxsize=4)
-def _exp_coefficients(degree: int) -> npt.NDArray[np.float64]:
-    return chebyshev_fit(lambda u: np.exp(-u), 0.0, EXP_CLAMP / 32.0, degree)
-
-
-class GaussianCoefficients(NamedTuple):
-    """Everything :func:`paint_gaussian_ring` needs besides the grid and the readings (see the module doc)."""
-
-    coef: npt.NDArray[np.float64]
-    """Polynomial coefficients, ``N_COEFFICIENTS`` float64 (fast angular, ``R(q)``, two ``exp`` fits)."""
-    fast: bool
-    """Whether the fast angular polynomial is accurate enough to be used."""
-    a_frac: float
-    """``½ / free_radial_sigma_frac²``: the radial exponent is ``a_frac · (d / L)²``."""
-    b_free: float
-    """``½ / free_angular_sigma²``."""
-    b_occ: float
-    """``½ / occupied_angular_sigma²``."""
-    angular_error: float
-    """Largest error of the free region's angular factor as the kernel computes it (float32 emulation)."""
-
-
-@functools.lru_cache(maxsize=32)
-def gaussian_coefficients(
-    half_width_rad: float, free_radial_sigma_frac: float, free_angular_sigma_rad: float, occ_angular_sigma_rad: float
-) -> GaussianCoefficients:
-    """Fit the polynomials of :func:`paint_gaussian_ring` for a beam half-width and the model's sigmas.
-
-    Cached (a few milliseconds of fitting and checking per new set of parameters); the returned arrays are
-    shared, do not modify them.
-
-    The fast path is chosen when its float32 error is at most :data:`FAST_ANGULAR_TOL`; the ``φ²`` fit is
-    checked against :data:`PHI2_TOL` and the general path's float32 error against :data:`GENERAL_ANGULAR_TOL`.
-
-    Raises:
-        ValueError: a half-width outside ``(0, π/2)``, or a fit above its tolerance (which has not been seen
-            for any half-width below π/2).
-    """
-    if not 0.0 < half_width_rad < math.pi / 2:
-        raise ValueError(f"gaussian_coefficients: half_width_rad must be in (0, pi/2), got {half_width_rad!r}")
-    b_free = 0.5 / (free_angular_sigma_rad * free_angular_sigma_rad)
-    b_occ = 0.5 / (occ_angular_sigma_rad * occ_angular_sigma_rad)
-    # Slightly past the edge: cells on it count as inside (see _EDGE).
-    z_max = min(1.0, math.sin(half_width_rad) ** 2 * 1.0001)
-    q_max = math.tan(half_width_rad / 2.0) ** 2 * 1.0001
-
-    def exact_angular(z: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        phi = np.arcsin(np.sqrt(np.clip(z, 0.0, 1.0)))
-        return np.asarray(np.exp(-b_free * phi * phi))
-
-    def r_of_q(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        safe = np.maximum(q, 1e-300)
-        return np.asarray(np.where(q > 0.0, 4.0 * np.arctan(np.sqrt(safe)) ** 2 / safe, 4.0))
-
-    fast_c = chebyshev_fit(exact_angular, 0.0, z_max, FAST_ANGULAR_DEGREE)
-    zs = np.linspace(0.0, z_max, 4097)
-    fast_err = float(np.max(np.abs(horner32(fast_c, zs).astype(np.float64) - exact_angular(zs))))
-    phi_c = chebyshev_fit(r_of_q, 0.0, q_max, PHI2_DEGREE)
-    qs = np.linspace(0.0, q_max, 4097)
-    exact_phi2 = 4.0 * np.arctan(np.sqrt(qs)) ** 2
-    phi_err = float(np.max(np.abs(qs * np.polynomial.polynomial.polyval(qs, phi_c) - exact_phi2)))
-    if phi_err > PHI2_TOL:
-        raise ValueError(f"gaussian_coefficients: phi^2 fit error {phi_err:.2e} rad^2 above {PHI2_TOL:g}")
-    exp32 = _exp_coefficients(_N_EXP32 - 1)
-    fast = fast_err <= FAST_ANGULAR_TOL
-    if fast:
-        angular_error = fast_err
-    else:
-        # General path as the kernel computes it: float32 phi^2 polynomial, then float32 exp(-x).
-        phi2 = qs.astype(np.float32) * horner32(phi_c, qs)
-        x = np.clip(np.float32(b_free) * phi2, 0.0, EXP_CLAMP).astype(np.float32)
-        e = horner32(exp32, x * np.float32(1.0 / 32.0))
-        for _ in range(5):
-            e = e * e
-        angular_error = float(np.max(np.abs(e.astype(np.float64) - np.exp(-b_free * exact_phi2))))
-        if angular_error > GENERAL_ANGULAR_TOL:
-            raise ValueError(f"gaussian_coefficients: angular error {angular_error:.2e} above {GENERAL_ANGULAR_TOL:g}")
-    coef = np.concatenate([fast_c, phi_c, _exp_coefficients(_N_EXP64 - 1), exp32])
-    return GaussianCoefficients(
-        coef=coef, fast=fast, a_frac=0.5 / (free_radial_sigma_frac * free_radial_sigma_frac), b_free=b_free,
-        b_occ=b_occ, angular_error=angular_error,
-    )
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _row_span(  # noqa: PLR0917
     dy: float, reach: float, e1x: float, e1y: float, e2x: float, e2y: float
 ) -> tuple[bool, float, float]:
@@ -242,7 +114,7 @@ def _row_span(  # noqa: PLR0917
     return lo <= hi, lo, hi
 
 
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _sector_rows(  # noqa: PLR0917
     sy: float, reach: float, e1x: float, e1y: float, e2x: float, e2y: float, oy: float, res: float, rows: int
 ) -> tuple[int, int]:
@@ -265,7 +137,7 @@ def _sector_rows(  # noqa: PLR0917
     return r0, r1
 
 
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _col_bounds(  # noqa: PLR0917
     sx: float, lo: float, hi: float, ox: float, res: float, cols: int
 ) -> tuple[int, int]:
@@ -274,7 +146,7 @@ def _col_bounds(  # noqa: PLR0917
     return c0, c1
 
 
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _spans(  # noqa: PLR0917
     row: int, oy: float, res: float, sx: float, sy: float, ox: float, cols: int, reach: float, free_end: float,
     e1x: float, e1y: float, e2x: float, e2y: float,
@@ -301,7 +173,7 @@ def _spans(  # noqa: PLR0917
     return dy, c0, c1, f0, f1
 
 
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, inline="always", fastmath=FASTMATH, error_model="numpy")
 def _beam(  # noqa: PLR0917
     r: float, bearing: float, px: float, py: float, ptheta: float, ring_r: float, max_range: float,
     half_width: float, thick: float,
@@ -328,79 +200,7 @@ def _beam(  # noqa: PLR0917
 # --- the Gaussian model ---------------------------------------------------------------------------------------
 
 
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _expneg64(x: float, e: tuple[float, ...]) -> float:
-    """``exp(−x)`` for ``x`` clamped to ``[0, EXP_CLAMP]``, float64: ``P(x/32)³²``.
-
-    Coefficients come as a tuple (registers): read from an array inside a loop they stop vectorisation.
-    """
-    u = min(max(x, 0.0), EXP_CLAMP) * (1.0 / 32.0)
-    p = e[9]
-    p = p * u + e[8]
-    p = p * u + e[7]
-    p = p * u + e[6]
-    p = p * u + e[5]
-    p = p * u + e[4]
-    p = p * u + e[3]
-    p = p * u + e[2]
-    p = p * u + e[1]
-    p = p * u + e[0]
-    p = p * p
-    p = p * p
-    p = p * p
-    p = p * p
-    return p * p
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _poly6_32(z: np.float32, c: tuple[np.float32, ...]) -> np.float32:
-    """Degree-6 power series (lowest first) by Horner's rule."""
-    return (((((c[6] * z + c[5]) * z + c[4]) * z + c[3]) * z + c[2]) * z + c[1]) * z + c[0]
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _poly9_32(q: np.float32, c: tuple[np.float32, ...]) -> np.float32:
-    """Degree-9 power series (lowest first) by Horner's rule, float32."""
-    r = c[9]
-    r = r * q + c[8]
-    r = r * q + c[7]
-    r = r * q + c[6]
-    r = r * q + c[5]
-    r = r * q + c[4]
-    r = r * q + c[3]
-    r = r * q + c[2]
-    r = r * q + c[1]
-    return r * q + c[0]
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _poly9_64(q: float, c: tuple[float, ...]) -> float:
-    """Degree-9 power series (lowest first) by Horner's rule, float64."""
-    r = c[9]
-    r = r * q + c[8]
-    r = r * q + c[7]
-    r = r * q + c[6]
-    r = r * q + c[5]
-    r = r * q + c[4]
-    r = r * q + c[3]
-    r = r * q + c[2]
-    r = r * q + c[1]
-    return r * q + c[0]
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _expneg32(x: np.float32, e: tuple[np.float32, ...]) -> np.float32:
-    """``exp(−x)`` for ``x`` clamped to ``[0, EXP_CLAMP]``, float32, branch-free: ``P(x/32)³²``."""
-    u = min(max(x, np.float32(0.0)), np.float32(EXP_CLAMP)) * np.float32(1.0 / 32.0)
-    p = _poly6_32(u, e)
-    p = p * p
-    p = p * p
-    p = p * p
-    p = p * p
-    return p * p
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def paint_gaussian_ring(  # noqa: PLR0917
     values: npt.NDArray[np.float32],
     observed: npt.NDArray[np.bool_],
@@ -433,16 +233,16 @@ def paint_gaussian_ring(  # noqa: PLR0917
     b_free32 = np.float32(b_free)
     f32 = np.float32
     c_fast = (f32(coef[0]), f32(coef[1]), f32(coef[2]), f32(coef[3]), f32(coef[4]), f32(coef[5]), f32(coef[6]))
-    p = _OFF_PHI
+    p = OFF_PHI
     c_phi = (f32(coef[p]), f32(coef[p + 1]), f32(coef[p + 2]), f32(coef[p + 3]), f32(coef[p + 4]),
              f32(coef[p + 5]), f32(coef[p + 6]), f32(coef[p + 7]), f32(coef[p + 8]), f32(coef[p + 9]))
-    p = _OFF_EXP32
+    p = OFF_EXP32
     c_exp = (f32(coef[p]), f32(coef[p + 1]), f32(coef[p + 2]), f32(coef[p + 3]), f32(coef[p + 4]),
              f32(coef[p + 5]), f32(coef[p + 6]))
-    p = _OFF_PHI
+    p = OFF_PHI
     c_phi64 = (coef[p], coef[p + 1], coef[p + 2], coef[p + 3], coef[p + 4], coef[p + 5], coef[p + 6], coef[p + 7],
                coef[p + 8], coef[p + 9])
-    p = _OFF_EXP64
+    p = OFF_EXP64
     e64 = (coef[p], coef[p + 1], coef[p + 2], coef[p + 3], coef[p + 4], coef[p + 5], coef[p + 6], coef[p + 7],
            coef[p + 8], coef[p + 9])
     tiny = np.float32(1e-30)
@@ -469,10 +269,10 @@ def paint_gaussian_ring(  # noqa: PLR0917
         # Radial Gaussian exp(-a d^2) = tab_x[col - cb0] * tab_y[row - r0] (vectorised loops).
         for j in range(np.uint64(cb1 - cb0 + 1)):
             dxj = x0 + (cb0 + np.int64(j)) * res
-            tab_x[j] = np.float32(_expneg64(a * dxj * dxj, e64))
+            tab_x[j] = np.float32(expneg64(a * dxj * dxj, e64))
         for j in range(np.uint64(r1 - r0 + 1)):
             dyj = y0 + (r0 + np.int64(j)) * res
-            tab_y[j] = _expneg64(a * dyj * dyj, e64)
+            tab_y[j] = expneg64(a * dyj * dyj, e64)
         ux32 = np.float32(ux)
         uy32 = np.float32(uy)
         for row in range(r0, r1 + 1):
@@ -500,7 +300,7 @@ def paint_gaussian_ring(  # noqa: PLR0917
                         across = uxdy - uy32 * dx
                         d2 = dx * dx + dy2
                         z = across * across / max(d2, tiny)  # sin^2(phi)
-                        val = amp_row * tab_x[ut0 + k] * _poly6_32(z, c_fast)
+                        val = amp_row * tab_x[ut0 + k] * poly6(z, c_fast)
                         delta[k] = val if k < un else np.float32(0.0)
                 else:
                     for k in range(npad):
@@ -510,7 +310,7 @@ def paint_gaussian_ring(  # noqa: PLR0917
                         d2 = dx * dx + dy2
                         w = math.sqrt(d2) + along
                         q = across * across / max(w * w, tiny)  # tan^2(phi / 2)
-                        ang = _expneg32(b_free32 * q * _poly9_32(q, c_phi), c_exp)
+                        ang = expneg32(b_free32 * q * poly9(q, c_phi), c_exp)
                         val = amp_row * tab_x[ut0 + k] * ang
                         delta[k] = val if k < un else np.float32(0.0)
                 uf0 = np.uint64(f0)
@@ -534,7 +334,7 @@ def paint_gaussian_ring(  # noqa: PLR0917
                     b_across = ux * dy - uy * bdx
                     bw = bd + ux * bdx + uy * dy
                     bq = b_across * b_across / max(bw * bw, 1e-300)
-                    gain = occ_amp * _expneg64(dr * dr * inv_r2 + b_occ * bq * _poly9_64(bq, c_phi64), e64)
+                    gain = occ_amp * expneg64(dr * dr * inv_r2 + b_occ * bq * poly9(bq, c_phi64), e64)
                     values[row, bc] = min(1.0, values[row, bc] + gain)
                     observed[row, bc] = True
 
@@ -542,46 +342,7 @@ def paint_gaussian_ring(  # noqa: PLR0917
 # --- the log-odds model ---------------------------------------------------------------------------------------
 
 
-@functools.lru_cache(maxsize=1)
-def half_tanh_coefficients() -> npt.NDArray[np.float64]:
-    """Coefficients (7, lowest first) of the polynomial for ``2^−f`` on ``[0, 1]`` used by :func:`_half_tanh`."""
-    return chebyshev_fit(lambda f: np.exp2(-f), 0.0, 1.0, 6)
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _half_tanh(lv: np.float32, p: tuple[np.float32, ...]) -> np.float32:
-    """``tanh(l / 2)`` in float32, branch-free: ``±(1 − y) / (1 + y)`` with ``y = e^−|l| = 2^−n · 2^−f``.
-
-    ``n = ⌊|l| log2 e⌋``, ``2^−f`` by the polynomial ``p``; with ``S = 2^n`` the value is ``(S − P) / (S + P)``.
-    ``|l|`` is clamped to 20 (``tanh(10)`` rounds to 1 in float32).
-    """
-    x = min(abs(lv), np.float32(20.0)) * np.float32(1.4426950408889634)
-    n = np.int32(x)
-    f = x - np.float32(n)
-    q = _poly6_32(f, p)
-    s = np.float32(np.int32(1) << n)
-    t = (s - q) / (s + q)
-    return t if lv >= np.float32(0.0) else -t
-
-
-PADE_MAX_L = 5.0
-"""Up to this ``|l|`` ``tanh(l / 2)`` is computed by :func:`_half_tanh_pade`, beyond by :func:`_half_tanh`."""
-
-
-@numba.njit(cache=True, inline="always", fastmath=_FASTMATH, error_model="numpy")
-def _half_tanh_pade(lv: np.float32) -> np.float32:
-    """``tanh(l / 2)`` by the [7/6] Padé approximant of ``tanh y`` (Lambert's continued fraction), float32.
-
-    Error < 1.4e-7 for ``|l| <= PADE_MAX_L`` (2.3e-9 for OctoMap's default clamp, ``|l| <= 3.5``).
-    """
-    y = lv * np.float32(0.5)
-    y2 = y * y
-    num = ((y2 + np.float32(378.0)) * y2 + np.float32(17325.0)) * y2 + np.float32(135135.0)
-    den = ((np.float32(28.0) * y2 + np.float32(3150.0)) * y2 + np.float32(62370.0)) * y2 + np.float32(135135.0)
-    return y * num / den
-
-
-@numba.njit(cache=True, fastmath=_FASTMATH, error_model="numpy")
+@numba.njit(cache=True, fastmath=FASTMATH, error_model="numpy")
 def paint_logodds_ring(  # noqa: PLR0917
     values: npt.NDArray[np.float32],
     observed: npt.NDArray[np.bool_],
@@ -720,12 +481,12 @@ def paint_logodds_ring(  # noqa: PLR0917
         if pade:
             for k in range(width):
                 col = ulo + k
-                t = _half_tanh_pade(logodds[urow, col])
+                t = half_tanh_pade(logodds[urow, col])
                 values[urow, col] = t if mark[k] != 0 else values[urow, col]
         else:
             for k in range(width):
                 col = ulo + k
-                t = _half_tanh(logodds[urow, col], p2)
+                t = half_tanh(logodds[urow, col], p2)
                 values[urow, col] = t if mark[k] != 0 else values[urow, col]
         cnt = 0
         for k in range(width):

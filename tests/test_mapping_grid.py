@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from mapping import GaussianSensorModel, LogOddsSensorModel, OccupancyGrid
-from mapping.kernels import FAST_ANGULAR_TOL, gaussian_coefficients, half_tanh_coefficients, paint_logodds_ring
+from mapping.approx import FAST_ANGULAR_TOL, gaussian_coefficients, half_tanh_coefficients
+from mapping.kernels import paint_logodds_ring
 from mapping.sensor_models import paint_gaussian_numpy
 
 RING = np.deg2rad(11.25 + 22.5 * np.arange(16))

@@ -15,7 +15,7 @@ spread ``sigma_m`` — the standard deviation of the five voters' combined range
 of the voters' ranges between them)``. Measured on the simulator (the bench_maplive 2.25 m run, five voters
 trained on 10,000 collected samples): the readings in the lower half of ``sigma_m`` have a median error of
 4.4 cm, all readings 6.1 cm; the spread is largest at 1-3 m, where the 3.5 x 2 m training room gives few labels. The
-mapper can paint only confident readings (:class:`b14d.mapper.MapperParams` ``virtual_max_sigma_m``; demo, bench).
+mapper can paint only confident readings (:class:`b14d.painting.MapperParams` ``virtual_max_sigma_m``; demo, bench).
 
 Sonar refinement (:func:`refine_with_sonar`, beyond the paper; off unless ``virtual_sonar_gate`` is set): the network
 knows *whether* a pattern of eight sonars means a wall at about ``r``, but answers in range bins (12-30 cm wide

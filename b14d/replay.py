@@ -10,7 +10,8 @@ from collections.abc import Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from b14d.mapper import MapPainter, MapperParams, Scan, ScanSelector, stamps_from_record
+from b14d.mapper import stamps_from_record
+from b14d.painting import MapPainter, MapperParams, Scan, ScanSelector
 
 if TYPE_CHECKING:
     from b14d.fusion import VirtualSensors

@@ -22,7 +22,7 @@ Run: ``.venv/bin/python -m benchmarks maplive`` (about 10 minutes on two cores, 
   odometry the daemon had and once with the simulator's true poses (which isolates the sensors from odometry
   error), plus the paper's run recorded at its end. Also each sensor's range error against the true distance
   along its axis, overall and by true-range band. The fused grid is painted with the virtual-sensor model and
-  gates of :mod:`b14d.mapper` (``virtual``) and, for comparison, with the raw sonar's Gaussian model and every
+  gates of :mod:`b14d.painting` (``virtual``) and, for comparison, with the raw sonar's Gaussian model and every
   reading (``paper``).
 """
 
@@ -45,7 +45,8 @@ import numpy.typing as npt
 
 from b14d.artmap import VotingARTMAP
 from b14d.fusion import VIRTUAL_BEARINGS_RAD, FusionParams, OnlineFusion, VirtualSensors
-from b14d.mapper import VIRTUAL_MAX_SIGMA_M, VIRTUAL_SONAR_GATE, MapPainter, Mapper, MapperParams, Scan
+from b14d.mapper import Mapper
+from b14d.painting import VIRTUAL_MAX_SIGMA_M, VIRTUAL_SONAR_GATE, MapPainter, MapperParams, Scan
 from b14d.replay import paint_scans
 from drivers.geometry import B14_RING_RADIUS_M, ring_bearings_rad
 from drivers.types import Odometry, SonarScan

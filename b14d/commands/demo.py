@@ -255,7 +255,8 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     from b14d.config import ConfigError, parse_config
     from b14d.dataset import DatasetWriter
     from b14d.fusion import FusionParams, OnlineFusion
-    from b14d.mapper import VIRTUAL_MAX_SIGMA_M, VIRTUAL_SONAR_GATE, Mapper, MapperParams
+    from b14d.mapper import Mapper
+    from b14d.painting import VIRTUAL_MAX_SIGMA_M, VIRTUAL_SONAR_GATE, MapperParams
     from b14d.runtime import Daemon
     from b14d.session import SessionRecorder
 
@@ -263,7 +264,7 @@ async def _demo(args: argparse.Namespace, run_dir: Path) -> int:
     for note in notes:
         print(note)
     segments, circles = truth_in_odom_frame(WORLD)
-    # The fused map paints only confident virtual readings, validated against their centre sonars (b14d.mapper
+    # The fused map paints only confident virtual readings, validated against their centre sonars (b14d.painting
     # module docstring).
     params = MapperParams(resolution_m=0.05, drift_radpm=args.drift, virtual_max_sigma_m=VIRTUAL_MAX_SIGMA_M,
                           virtual_sonar_gate=VIRTUAL_SONAR_GATE, **grid_geometry(segments, 0.05))

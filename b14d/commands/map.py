@@ -1,6 +1,6 @@
 """``b14d map DATASET_OR_RECORDING --out DIR [--model MODEL]``: rebuild an occupancy grid offline.
 
-Replays recorded scans through the live mapper's integration rule (``b14d.mapper.ScanSelector``) and grid:
+Replays recorded scans through the live mapper's integration rule (``b14d.painting.ScanSelector``) and grid:
 
 * a dataset CSV (``b14d collect``): each row is a pose and a 16-sonar ring (S1..S16), all readings fresh;
 * an ``.mcap`` from ``b14d run --record``: its ``odom`` and ``sonar`` messages in the order the live mapper saw
@@ -8,7 +8,7 @@ Replays recorded scans through the live mapper's integration rule (``b14d.mapper
   the rebuilt raw grid is the live one, cell for cell.
 
 From raw sonar, or with ``--model`` through the 16 ARTMAP virtual sensors of a trained ``.npz`` ensemble
-(``--max-sigma-m`` and ``--sonar-gate``: the confidence and sonar validation gates of ``b14d.mapper``, as
+(``--max-sigma-m`` and ``--sonar-gate``: the confidence and sonar validation gates of ``b14d.painting``, as
 recorded by default; ``b14d demo`` paints with 0.2 and 1).
 Writes ``DIR/map.pgm`` + ``DIR/map.yaml`` (ROS map_server, trinary) and ``DIR/map.png`` (the paper's gray
 scale: mid-gray unknown, black occupied, white free; the robot's path in colour) and prints where.
@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from b14d.artmap.errors import ArtmapError
-from b14d.mapper import MapperParams
+from b14d.painting import MapperParams
 from b14d.replay import ReplayError, load_scans, paint_scans, recorded_params
 from mapping import MapFileError, save_map, write_png
 

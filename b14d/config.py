@@ -8,17 +8,16 @@ The file has one table per section (``[base]``, ``[zmq]``, ``[camera]``, ``[beha
 A missing key takes its default, so an empty file (or no file) is the default daemon: the in-process
 simulator in ``bu-lab``.
 
-Validation happens in exactly one place, :func:`parse_config`, and collects every problem into one
+Validation happens in exactly one place, :func:`parse_config` (on the typed-settings mechanism of
+:mod:`b14d.settings`), and collects every problem into one
 :class:`ConfigError` whose message names each bad key by its dotted path (``zmq.pub``) and says what was
 wrong. Unknown keys and unknown sections are errors (a typo must not silently fall back to a default).
 Command-line overrides (``--base``, ``--pub``, ``--rpc``) are applied to the raw table *before*
 validation, so they are checked exactly like file values.
 
-Extending: a later issue adds a field to its section's dataclass (with :func:`setting` metadata: a doc
-string and bounds), or adds a new section dataclass and one field on :class:`Config`. Supported field
-types: ``bool``, ``int``, ``float`` (an integer is accepted), ``str``, ``tuple[T, ...]``, fixed
-``tuple[T1, T2]``, ``T | None`` (``None`` only as a default: TOML has no null), and nested section
-dataclasses (sub-tables such as ``[base.constants]``).
+Extending: a later issue adds a field to its section's dataclass (with :func:`b14d.settings.setting`
+metadata: a doc string, bounds, an optional check), or adds a new section dataclass and one field on
+:class:`Config`; :mod:`b14d.settings` lists the supported field types.
 """
 
 from __future__ import annotations
@@ -27,13 +26,14 @@ import dataclasses
 import math
 import re
 import tomllib
-import types
 import typing
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from b14d import settings
+from b14d.settings import raw_table, setting
 from drivers import errors
 
 if typing.TYPE_CHECKING:
@@ -75,27 +75,6 @@ class ConfigError(errors.ConfigError):
     def key(self) -> str:
         """The dotted path of the first bad key."""
         return self.problems[0][0] if self.problems else ""
-
-
-def setting(
-    default: Any,
-    doc: str,
-    *,
-    ge: float | None = None,
-    gt: float | None = None,
-    le: float | None = None,
-    choices: tuple[str, ...] | None = None,
-    pattern: str | None = None,
-) -> Any:
-    """A dataclass field with its documentation and bounds (checked by :func:`parse_config`).
-
-    Bounds apply to numbers and to each element of a tuple of numbers; ``choices``/``pattern`` to strings.
-    """
-    meta = {"doc": doc, "ge": ge, "gt": gt, "le": le, "choices": choices, "pattern": pattern}
-    if isinstance(default, (tuple, list, dict)):
-        frozen = tuple(default) if isinstance(default, list) else default
-        return field(default_factory=lambda: frozen, metadata=meta)
-    return field(default=default, metadata=meta)
 
 
 # ZeroMQ endpoints the daemon binds: tcp://HOST:PORT (PORT may be 0 or *: any free port), ipc://PATH, inproc://NAME.
@@ -207,8 +186,9 @@ class ZmqSection:
     (latest wins, nothing is queued: :mod:`b14d.publisher`).
     """
 
-    pub: str = setting("tcp://127.0.0.1:5555", "telemetry PUB endpoint (bound)")
-    rpc: str = setting("tcp://127.0.0.1:5556", "command ROUTER endpoint (bound); plain REQ clients work")
+    pub: str = setting("tcp://127.0.0.1:5555", "telemetry PUB endpoint (bound)", check=_check_endpoint)
+    rpc: str = setting("tcp://127.0.0.1:5556", "command ROUTER endpoint (bound); plain REQ clients work",
+                       check=_check_endpoint)
     linger_ms: int = setting(100, "how long close() may wait to flush unsent messages", ge=0, le=10000)
     sndhwm: int = setting(1000, "PUB high-water mark (messages queued per slow subscriber before dropping)", ge=1)
     max_request_bytes: int = setting(65536, "larger command requests are refused (the peer is dropped)", ge=256)
@@ -307,31 +287,8 @@ class CollectSection:
                                "'' = publish them on topic sample only")
 
 
-@dataclass(frozen=True)
-class Config:
-    """The whole daemon configuration: one field per TOML section."""
-
-    base: BaseSection = field(default_factory=BaseSection)
-    zmq: ZmqSection = field(default_factory=ZmqSection)
-    camera: CameraSection = field(default_factory=CameraSection)
-    behavior: BehaviorSection = field(default_factory=BehaviorSection)
-    record: RecordSection = field(default_factory=RecordSection)
-    mapping: MappingSection = field(default_factory=MappingSection)
-    fusion: FusionSection = field(default_factory=FusionSection)
-    collect: CollectSection = field(default_factory=CollectSection)
-    # The random-wander collector's parameters are owned and validated by behaviors.wander_collect.
-    wander: dict[str, Any] = field(default_factory=dict, metadata={
-        "doc": "random-wander collection parameters (behaviors.wander_collect.WanderCollectParams fields)",
-        "validate": "_validate_wander"})
-    # Visual sonar parameters are owned and validated by drivers.vsonar (params_from_mapping): a flat table.
-    vsonar: dict[str, Any] = field(default_factory=dict, metadata={
-        "doc": "visual sonar parameters (drivers.vsonar.params_from_mapping keys)", "validate": "_validate_vsonar"})
-
-
 def wander_params(table: Mapping[str, Any]) -> Any:
     """``WanderCollectParams`` from the ``[wander]`` table; raises ``ValueError`` naming a bad key."""
-    import dataclasses
-
     from behaviors.wander_collect import WanderCollectParams
 
     known = {f.name for f in dataclasses.fields(WanderCollectParams)}
@@ -359,6 +316,26 @@ def _validate_vsonar(table: Mapping[str, Any]) -> None:
         params_from_mapping(table, where="vsonar")
 
 
+@dataclass(frozen=True)
+class Config:
+    """The whole daemon configuration: one field per TOML section."""
+
+    base: BaseSection = field(default_factory=BaseSection)
+    zmq: ZmqSection = field(default_factory=ZmqSection)
+    camera: CameraSection = field(default_factory=CameraSection)
+    behavior: BehaviorSection = field(default_factory=BehaviorSection)
+    record: RecordSection = field(default_factory=RecordSection)
+    mapping: MappingSection = field(default_factory=MappingSection)
+    fusion: FusionSection = field(default_factory=FusionSection)
+    collect: CollectSection = field(default_factory=CollectSection)
+    # The random-wander collector's parameters are owned and validated by behaviors.wander_collect.
+    wander: dict[str, Any] = field(default_factory=dict, metadata=raw_table(
+        "random-wander collection parameters (behaviors.wander_collect.WanderCollectParams fields)", _validate_wander))
+    # Visual sonar parameters are owned and validated by drivers.vsonar (params_from_mapping): a flat table.
+    vsonar: dict[str, Any] = field(default_factory=dict, metadata=raw_table(
+        "visual sonar parameters (drivers.vsonar.params_from_mapping keys)", _validate_vsonar))
+
+
 # --------------------------------------------------------------------------------------------- loading
 
 
@@ -384,7 +361,7 @@ def apply_overrides(
     data: Mapping[str, Any], overrides: Mapping[str, Any], *, source: str | None = None
 ) -> dict[str, Any]:
     """A deep copy of ``data`` with each ``"section.key": value`` override set (``None`` values skipped)."""
-    out = _deep_copy(data)
+    out = settings.deep_copy(data)
     for dotted, value in overrides.items():
         if value is None:
             continue
@@ -402,70 +379,11 @@ def apply_overrides(
 def parse_config(data: Mapping[str, Any], *, source: str | None = None) -> Config:
     """Validate a TOML-shaped table into a :class:`Config`; every problem goes into one ConfigError."""
     problems: list[tuple[str, str]] = []
-    cfg = _build(Config, data, "", problems)
+    cfg = settings.build(Config, data, "", problems, _cross_check)
     if problems:
         raise ConfigError(problems, source)
     assert isinstance(cfg, Config)
     return cfg
-
-
-def _deep_copy(data: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: _deep_copy(v) if isinstance(v, Mapping) else v for k, v in data.items()}
-
-
-def _build(cls: type[Any], data: Any, prefix: str, problems: list[tuple[str, str]]) -> Any:
-    """Build dataclass ``cls`` from table ``data``; append problems instead of raising."""
-    where = prefix.rstrip(".") or "<top level>"
-    if not isinstance(data, Mapping):
-        problems.append((where, f"must be a table, got {_tname(data)}"))
-        return cls()
-    hints = typing.get_type_hints(cls)
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for key in data:
-        if key not in fields:
-            known = ", ".join(sorted(fields))
-            what = "section" if not prefix else "key"
-            problems.append((f"{prefix}{key}", f"unknown {what} (known: {known})"))
-    kwargs: dict[str, Any] = {}
-    for name, f in fields.items():
-        if name not in data:
-            continue
-        path = f"{prefix}{name}"
-        hint = hints[name]
-        if typing.get_origin(hint) is dict:  # a raw table validated by its owner
-            value = data[name]
-            if not isinstance(value, Mapping):
-                problems.append((path, f"must be a table, got {_tname(value)}"))
-                continue
-            validator = globals()[f.metadata["validate"]]
-            try:
-                validator(value)
-            except errors.ConfigError as exc:
-                problems.append((path, str(exc).removeprefix(f"{path}: ")))
-                continue
-            kwargs[name] = _deep_copy(value)
-            continue
-        if dataclasses.is_dataclass(hint):
-            kwargs[name] = _build(typing.cast(type[Any], hint), data[name], f"{path}.", problems)
-            continue
-        try:
-            value = _convert(data[name], hint)
-            _check_bounds(value, f.metadata)
-            if path in ("zmq.pub", "zmq.rpc"):
-                bad = _check_endpoint(value)
-                if bad:
-                    raise _BadValueError(bad)
-        except _BadValueError as bad:
-            problems.append((path, str(bad)))
-            continue
-        kwargs[name] = value
-    try:
-        obj = cls(**kwargs)
-    except (TypeError, ValueError) as exc:  # a section's own __post_init__ cross-checks
-        problems.append((where, str(exc)))
-        return cls()
-    _cross_check(obj, prefix, problems)
-    return obj
 
 
 def _cross_check(obj: Any, prefix: str, problems: list[tuple[str, str]]) -> None:
@@ -491,111 +409,15 @@ def _cross_check(obj: Any, prefix: str, problems: list[tuple[str, str]]) -> None
         problems.append(("zmq.rpc", f"must differ from zmq.pub ({obj.zmq.pub})"))
 
 
-class _BadValueError(Exception):
-    """A value that does not fit its field (internal: becomes a problem entry)."""
-
-
-def _tname(value: Any) -> str:
-    return {bool: "a boolean", int: "an integer", float: "a float", str: "a string", list: "an array",
-            dict: "a table"}.get(type(value), type(value).__name__)
-
-
-def _convert(value: Any, hint: Any) -> Any:
-    origin = typing.get_origin(hint)
-    args = typing.get_args(hint)
-    if origin in (types.UnionType, typing.Union):
-        inner = [a for a in args if a is not type(None)]
-        if len(inner) != 1:
-            raise TypeError(f"unsupported config type {hint!r}")
-        return _convert(value, inner[0])
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise _BadValueError(f"must be true or false, got {_tname(value)} {value!r}")
-        return value
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _BadValueError(f"must be an integer, got {_tname(value)} {value!r}")
-        return value
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise _BadValueError(f"must be a number, got {_tname(value)} {value!r}")
-        if not math.isfinite(value):
-            raise _BadValueError(f"must be finite, got {value!r}")
-        return float(value)
-    if hint is str:
-        if not isinstance(value, str):
-            raise _BadValueError(f"must be a string, got {_tname(value)} {value!r}")
-        return value
-    if origin is tuple:
-        if not isinstance(value, list):
-            raise _BadValueError(f"must be an array, got {_tname(value)} {value!r}")
-        if len(args) == 2 and args[1] is Ellipsis:
-            elem_hints = [args[0]] * len(value)
-        else:
-            if len(value) != len(args):
-                raise _BadValueError(f"must be an array of {len(args)} values, got {len(value)}")
-            elem_hints = list(args)
-        out = []
-        for i, (item, h) in enumerate(zip(value, elem_hints, strict=True)):
-            try:
-                out.append(_convert(item, h))
-            except _BadValueError as bad:
-                raise _BadValueError(f"element {i}: {bad}") from None
-        return tuple(out)
-    raise TypeError(f"unsupported config type {hint!r}")
-
-
-def _check_bounds(value: Any, meta: Mapping[str, Any]) -> None:
-    if value is None:
-        return
-    if isinstance(value, tuple):
-        for i, item in enumerate(value):
-            try:
-                _check_bounds(item, meta)
-            except _BadValueError as bad:
-                raise _BadValueError(f"element {i}: {bad}") from None
-        return
-    if isinstance(value, (int, float)) and not isinstance(value, bool):
-        if meta.get("gt") is not None and not value > meta["gt"]:
-            raise _BadValueError(f"must be > {meta['gt']}, got {value}")
-        if meta.get("ge") is not None and not value >= meta["ge"]:
-            raise _BadValueError(f"must be >= {meta['ge']}, got {value}")
-        if meta.get("le") is not None and not value <= meta["le"]:
-            raise _BadValueError(f"must be <= {meta['le']}, got {value}")
-    if isinstance(value, str):
-        choices = meta.get("choices")
-        if choices and value not in choices:
-            raise _BadValueError(f"must be one of {', '.join(choices)}, got {value!r}")
-        pattern = meta.get("pattern")
-        if pattern and not re.match(pattern, value):
-            raise _BadValueError(f"malformed value {value!r}")
-
-
 # --------------------------------------------------------------------------------------------- reporting
 
 
 def config_to_dict(cfg: Any) -> dict[str, Any]:
     """The config as plain TOML-shaped data (tuples as lists, unset overrides left out)."""
-    out: dict[str, Any] = {}
-    for f in dataclasses.fields(cfg):
-        value = getattr(cfg, f.name)
-        if dataclasses.is_dataclass(value):
-            out[f.name] = config_to_dict(value)
-        elif isinstance(value, dict):
-            out[f.name] = _deep_copy(value)
-        elif value is not None:
-            out[f.name] = list(value) if isinstance(value, tuple) else value
-    return out
+    return settings.to_dict(cfg)
 
 
-def iter_settings(cls: type[Any] = Config, prefix: str = "") -> Iterator[tuple[str, Any, str]]:
-    """Every leaf setting as ``(dotted_key, default, doc)``, in declaration order (for docs and samples)."""
-    defaults = cls()
-    hints = typing.get_type_hints(cls)
-    for f in dataclasses.fields(cls):
-        if dataclasses.is_dataclass(hints[f.name]):
-            yield from iter_settings(hints[f.name], f"{prefix}{f.name}.")
-        elif typing.get_origin(hints[f.name]) is dict:
-            continue  # an owner-validated raw table: documented by its owner
-        else:
-            yield f"{prefix}{f.name}", getattr(defaults, f.name), str(f.metadata.get("doc", ""))
+def iter_settings(cls: type[Any] | None = None, prefix: str = "") -> Iterator[tuple[str, Any, str]]:
+    """Every leaf setting of :class:`Config` (or a section) as ``(dotted_key, default, doc)``, in declaration
+    order (for docs and samples)."""
+    return settings.iter_settings(Config if cls is None else cls, prefix)

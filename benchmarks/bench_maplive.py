@@ -374,19 +374,16 @@ def _paper_run(tmp: Path, seed: int) -> list[Scan]:
     The scans come from the live :class:`Mapper`'s integration rule with the demo's drift correction, their
     poses anchored at the true start as in ``b14d demo``.
     """
-    from b14d.commands.demo import _visualization_run, grid_geometry
+    from b14d.commands.demo import DEFAULT_DRIFT_RADPM, _visualization_run, grid_geometry
     from drivers.sim import lockstep
     from drivers.sim.world import load_world
+    from drivers.transport import clock_for_url
 
     url = f"sim://bu-lab?speed=max&seed={seed}"
+    segs, _ = load_world("bu-lab").segment_array()
 
     async def main() -> list[Scan]:
-        from drivers.transport import clock_for_url
-
         daemon = _daemon(tmp, url, clock=clock_for_url(url))
-        segs, _ = load_world("bu-lab").segment_array()
-        from b14d.commands.demo import DEFAULT_DRIFT_RADPM
-
         mapper = Mapper(daemon.clock, daemon.publish,
                         MapperParams(drift_radpm=DEFAULT_DRIFT_RADPM, **grid_geometry(segs, 0.05)))
         mapper.attach(daemon)

@@ -467,9 +467,6 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
         out.lines.append("b14d demo: no scan was integrated (did the simulated base start?)")
         return out
     world_segs, world_circles = _world_truth(WORLD)
-    from drivers.sim.world import load_world
-
-    world_start = load_world(WORLD).start
     # (file suffix, title, scans, grid parameters, walls, cylinders, a point of the room's free space)
     sets: list[tuple[str, str, list[Any], Any, npt.NDArray[np.float64], npt.NDArray[np.float64],
                      tuple[float, float]]] = []
@@ -478,7 +475,7 @@ def _write_results(run_dir: Path, *, wander: Any, nudges: int, mapper: Any, fusi
         if vis_scans:
             vis_params = dataclasses.replace(params, drift_radpm=0.0, **grid_geometry(world_segs, params.resolution_m))
             sets.append(("", f"the paper's recording: {vis.travel_m:.2f} m straight across the room after training",
-                         vis_scans, vis_params, world_segs, world_circles, (world_start[0], world_start[1])))
+                         vis_scans, vis_params, world_segs, world_circles, vis.true_anchor[:2]))
     # The session map is the wander before the paper's recording: the simulator carried the robot to the start for
     # that recording, a jump the odometry never saw.
     wander_scans = [sc for sc in scans if vis is None or sc.index < vis.first_index] or scans

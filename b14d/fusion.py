@@ -55,6 +55,8 @@ _FRONTAL_RING = np.array([dataset_to_ring_index(n) for n in range(1, 9)], dtype=
 # Row m: the ring indices of the eight sonars centred on bearing 22.5° · m (counter-clockwise).
 WINDOWS = (_FRONTAL_RING[None, :] + np.arange(N_SONARS)[:, None]) % N_SONARS
 VIRTUAL_BEARINGS_RAD = np.array([math.remainder(math.radians(22.5 * m), 2 * math.pi) for m in range(N_SONARS)])
+# Row m: the two sonars at the centre of virtual sensor m's window (S4, S5 of the rotated S1..S8).
+CENTRE_SONARS = WINDOWS[:, 3:5]
 
 
 def sonar_windows(ring_ranges_m: npt.ArrayLike, max_range_m: float = 6.0) -> npt.NDArray[np.float64]:
@@ -100,7 +102,7 @@ def refine_with_sonar(
     if ring.shape != (N_SONARS,) or r.shape != (N_SONARS,) or sigma.shape != (N_SONARS,):
         raise ValueError(f"expected 16 sonar ranges, 16 virtual ranges and 16 spreads, got {ring.shape}, "
                          f"{r.shape}, {sigma.shape}")
-    centre = np.fmin(ring[WINDOWS[:, 3]], ring[WINDOWS[:, 4]])  # fmin: a NaN (never read) sonar does not count
+    centre = np.fmin(ring[CENTRE_SONARS[:, 0]], ring[CENTRE_SONARS[:, 1]])  # fmin: a never-read (NaN) sonar is skipped
     accepted = np.isfinite(centre) & (centre > 0) & (np.abs(centre - r) <= gate_k * np.maximum(sigma, _GATE_FLOOR_M))
     w_net = 1.0 / np.maximum(sigma, _NET_FLOOR_M) ** 2
     w_sonar = 1.0 / sonar_sigma_m**2

@@ -34,15 +34,13 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from b14d.fusion import WINDOWS, VirtualSensors, refine_with_sonar
+from b14d.fusion import CENTRE_SONARS, VirtualSensors, refine_with_sonar
 from drivers.geometry import B14_RING_RADIUS_M, N_SONARS, ring_bearings_rad, wrap_angle_rad
 from mapping import DriftCorrector, GaussianSensorModel, OccupancyGrid
 
 __all__ = ["VIRTUAL_MAX_SIGMA_M", "VIRTUAL_SONAR_GATE", "MapPainter", "MapperParams", "Scan", "ScanSelector"]
 
 RING_BEARINGS_RAD = ring_bearings_rad()
-# The two sonars at the centre of virtual sensor m's window (S4, S5 of the rotated S1..S8).
-_CENTRE_SONARS = WINDOWS[:, 3:5]
 
 VIRTUAL_MAX_SIGMA_M = 0.2  # the confidence gate of the demo and the benchmark (module docstring)
 VIRTUAL_SONAR_GATE = 1.0  # the demo's and the benchmark's sonar validation gate, in sigmas (b14d.fusion)
@@ -215,7 +213,7 @@ class MapPainter:
         ranges, sigma = sensors.predict_with_sigma(scan.ranges_m)
         if self.params.virtual_sonar_gate > 0:
             ranges, sigma, _ = refine_with_sonar(scan.ranges_m, ranges, sigma, self.params.virtual_sonar_gate)
-        paint = scan.fresh[_CENTRE_SONARS].any(axis=1)
+        paint = scan.fresh[CENTRE_SONARS].any(axis=1)
         if self.params.virtual_max_sigma_m is not None:
             paint &= sigma <= self.params.virtual_max_sigma_m
         self.fused.integrate(scan.pose, ranges[paint], sensors.bearings_rad[paint], self.params.ring_radius_m)
